@@ -1,0 +1,180 @@
+//! 8-bit planar 4:2:0 frames (Y, U, V), the unit every crate passes around.
+
+use crate::error::{CandideError, Result};
+
+/// One 8-bit image plane, rows packed (stride = width).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Plane {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<u8>,
+}
+
+impl Plane {
+    pub fn new(width: usize, height: usize, fill: u8) -> Plane {
+        Plane {
+            width,
+            height,
+            data: vec![fill; width * height],
+        }
+    }
+
+    pub fn from_data(width: usize, height: usize, data: Vec<u8>) -> Result<Plane> {
+        if data.len() != width * height {
+            return Err(CandideError::FrameSize(format!(
+                "plane {width}x{height} needs {} bytes, got {}",
+                width * height,
+                data.len()
+            )));
+        }
+        Ok(Plane {
+            width,
+            height,
+            data,
+        })
+    }
+
+    #[inline]
+    pub fn get(&self, x: usize, y: usize) -> u8 {
+        self.data[y * self.width + x]
+    }
+
+    /// Bilinear sample at (x, y) in pixel-centre coordinates, clamped at the borders.
+    #[inline]
+    pub fn sample(&self, x: f32, y: f32) -> f32 {
+        let max_x = (self.width - 1) as f32;
+        let max_y = (self.height - 1) as f32;
+        let x = x.clamp(0.0, max_x);
+        let y = y.clamp(0.0, max_y);
+        let x0 = x as usize;
+        let y0 = y as usize;
+        let fx = x - x0 as f32;
+        let fy = y - y0 as f32;
+        let x1 = (x0 + 1).min(self.width - 1);
+        let y1 = (y0 + 1).min(self.height - 1);
+        let row0 = &self.data[y0 * self.width..];
+        let row1 = &self.data[y1 * self.width..];
+        let top = row0[x0] as f32 + (row0[x1] as f32 - row0[x0] as f32) * fx;
+        let bottom = row1[x0] as f32 + (row1[x1] as f32 - row1[x0] as f32) * fx;
+        top + (bottom - top) * fy
+    }
+
+    /// Box-filter downscale by an integer factor (the supersampled renderer's last step).
+    pub fn downscale(&self, factor: usize) -> Plane {
+        let width = self.width / factor;
+        let height = self.height / factor;
+        let mut out = Plane::new(width, height, 0);
+        let area = (factor * factor) as u32;
+        for y in 0..height {
+            for x in 0..width {
+                let mut sum = 0u32;
+                for dy in 0..factor {
+                    let row = &self.data[(y * factor + dy) * self.width + x * factor..];
+                    sum += row[..factor].iter().map(|&v| v as u32).sum::<u32>();
+                }
+                out.data[y * width + x] = ((sum + area / 2) / area) as u8;
+            }
+        }
+        out
+    }
+}
+
+/// Where the chroma samples of a 4:2:0 frame sit relative to the luma grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ChromaSiting {
+    /// Centred between four luma samples (JPEG/MPEG-1; y4m `C420jpeg`, the y4m default).
+    #[default]
+    Center,
+    /// Co-sited with the left luma column, vertically centred (MPEG-2; y4m `C420mpeg2`).
+    Left,
+    /// Co-sited with the top-left luma sample (y4m `C420paldv`).
+    TopLeft,
+}
+
+impl ChromaSiting {
+    /// The luma-grid position of chroma sample (0, 0).
+    pub fn offset(self) -> (f32, f32) {
+        match self {
+            ChromaSiting::Center => (0.5, 0.5),
+            ChromaSiting::Left => (0.0, 0.5),
+            ChromaSiting::TopLeft => (0.0, 0.0),
+        }
+    }
+}
+
+/// A planar 4:2:0 frame; chroma planes are ⌈w/2⌉ x ⌈h/2⌉.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame {
+    pub y: Plane,
+    pub u: Plane,
+    pub v: Plane,
+}
+
+impl Frame {
+    /// A frame of one colour.
+    pub fn filled(width: usize, height: usize, y: u8, u: u8, v: u8) -> Frame {
+        let (cw, ch) = chroma_size(width, height);
+        Frame {
+            y: Plane::new(width, height, y),
+            u: Plane::new(cw, ch, u),
+            v: Plane::new(cw, ch, v),
+        }
+    }
+
+    pub fn from_planes(y: Plane, u: Plane, v: Plane) -> Result<Frame> {
+        let (cw, ch) = chroma_size(y.width, y.height);
+        for (name, p) in [("U", &u), ("V", &v)] {
+            if p.width != cw || p.height != ch {
+                return Err(CandideError::FrameSize(format!(
+                    "{name} plane is {}x{}, a {}x{} 4:2:0 frame needs {cw}x{ch}",
+                    p.width, p.height, y.width, y.height
+                )));
+            }
+        }
+        Ok(Frame { y, u, v })
+    }
+
+    pub fn width(&self) -> usize {
+        self.y.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.y.height
+    }
+
+    /// Bytes of one frame in raw planar 4:2:0.
+    pub fn byte_len(width: usize, height: usize) -> usize {
+        let (cw, ch) = chroma_size(width, height);
+        width * height + 2 * cw * ch
+    }
+
+    /// Box-filter downscale of all three planes by an integer factor.
+    pub fn downscale(&self, factor: usize) -> Frame {
+        let y = self.y.downscale(factor);
+        let (cw, ch) = chroma_size(y.width, y.height);
+        let mut u = self.u.downscale(factor);
+        let mut v = self.v.downscale(factor);
+        // Odd luma sizes: keep chroma at exactly ⌈w/2⌉ x ⌈h/2⌉.
+        for p in [&mut u, &mut v] {
+            if p.width != cw || p.height != ch {
+                *p = resize_nearest(p, cw, ch);
+            }
+        }
+        Frame { y, u, v }
+    }
+}
+
+fn resize_nearest(p: &Plane, width: usize, height: usize) -> Plane {
+    let mut out = Plane::new(width, height, 0);
+    for y in 0..height {
+        for x in 0..width {
+            out.data[y * width + x] = p.get(x.min(p.width - 1), y.min(p.height - 1));
+        }
+    }
+    out
+}
+
+/// Chroma plane size of a 4:2:0 frame.
+pub fn chroma_size(width: usize, height: usize) -> (usize, usize) {
+    (width.div_ceil(2), height.div_ceil(2))
+}

@@ -1,0 +1,181 @@
+//! The planar-textured renderer: exactness under a rotation about the optical axis,
+//! the whole-picture rule, and the mouth fill.
+
+use candide::quality::{psnr, psnr_masked};
+use candide::{
+    Auv, Camera, ChromaSiting, FaceState, Frame, Mask, Model, Plane, Pose, Renderer, ShapedFace,
+};
+use glam::{DVec2, DVec3};
+
+/// A smooth, non-symmetric test texture (bilinear sampling is near exact on it).
+fn texture(width: usize, height: usize) -> Frame {
+    let plane = |w: usize, h: usize, s: f64, phase: f64| {
+        let mut p = Plane::new(w, h, 0);
+        for y in 0..h {
+            for x in 0..w {
+                let (xf, yf) = (x as f64 * s, y as f64 * s);
+                let v = 128.0
+                    + 50.0 * (xf / 9.0 + phase).sin() * (yf / 13.0).cos()
+                    + 30.0 * ((xf + 2.0 * yf) / 23.0).sin();
+                p.data[y * w + x] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        p
+    };
+    let (cw, ch) = (width.div_ceil(2), height.div_ceil(2));
+    Frame::from_planes(
+        plane(width, height, 1.0, 0.0),
+        plane(cw, ch, 2.0, 1.0),
+        plane(cw, ch, 2.0, 2.0),
+    )
+    .unwrap()
+}
+
+fn setup(width: usize, height: usize) -> (Model, Camera, FaceState) {
+    let model = Model::candide3();
+    let f = width as f64;
+    let camera = Camera {
+        fx: f,
+        fy: f,
+        j0: (width as f64 - 1.0) / 2.0,
+        i0: (height as f64 - 1.0) / 2.0,
+        d: 1.2 * f,
+    };
+    let pose = Pose {
+        rotation: DVec3::ZERO,
+        translation: DVec3::ZERO,
+        scale: 0.28 * height as f64,
+    };
+    let state = FaceState::neutral(&model, pose);
+    (model, camera, state)
+}
+
+fn render(
+    model: &Model,
+    camera: &Camera,
+    reference: &Frame,
+    base: &FaceState,
+    state: &FaceState,
+) -> (Frame, Mask) {
+    let face = ShapedFace::new(model, &base.shape).unwrap();
+    let source: Vec<DVec2> = face
+        .project_state(camera, base)
+        .unwrap()
+        .iter()
+        .map(|p| p.position)
+        .collect();
+    let target = face.project_state(camera, state).unwrap();
+    let mut renderer = Renderer::new(
+        model,
+        reference.width(),
+        reference.height(),
+        ChromaSiting::Center,
+    );
+    let mut out = reference.clone();
+    let mut mask = Mask::new(0, 0);
+    renderer
+        .render(reference, &source, &target, &mut out, Some(&mut mask))
+        .unwrap();
+    (out, mask)
+}
+
+#[test]
+fn identity_render_is_the_reference() {
+    let (model, camera, base) = setup(352, 288);
+    let reference = texture(352, 288);
+    let (out, mask) = render(&model, &camera, &reference, &base, &base);
+    assert!(mask.count() > 5_000, "face covers {} px", mask.count());
+    assert!(psnr(&out.y.data, &reference.y.data) > 55.0);
+    assert!(psnr(&out.u.data, &reference.u.data) > 55.0);
+}
+
+#[test]
+fn rotation_about_the_optical_axis_is_an_image_rotation() {
+    let (w, h) = (352, 288);
+    let (model, camera, base) = setup(w, h);
+    let reference = texture(w, h);
+    for degrees in [10.0f64, -25.0] {
+        let mut state = base.clone();
+        state.pose.rotation.z = degrees.to_radians();
+        let (out, mask) = render(&model, &camera, &reference, &base, &state);
+        // Model +θr turns x towards y (up); rows grow downward, so in (j, i) the image
+        // turns by −θr: output (j, i) comes from the reference at R(+θr)·(J, I).
+        let (s, c) = degrees.to_radians().sin_cos();
+        let mut expected = Plane::new(w, h, 0);
+        for i in 0..h {
+            for j in 0..w {
+                let (jj, ii) = (j as f64 - camera.j0, i as f64 - camera.i0);
+                let sj = camera.j0 + c * jj - s * ii;
+                let si = camera.i0 + s * jj + c * ii;
+                expected.data[i * w + j] = (reference.y.sample(sj as f32, si as f32) + 0.5) as u8;
+            }
+        }
+        let inside = psnr_masked(&out.y.data, &expected.data, &mask.data);
+        println!(
+            "rotation {degrees}°: {inside:.1} dB inside the mask ({} px)",
+            mask.count()
+        );
+        assert!(inside >= 40.0, "{inside} dB");
+        // Outside the mask the frame is the reference.
+        let outside: Vec<u8> = mask.data.iter().map(|&m| 255 - m).collect();
+        assert_eq!(
+            psnr_masked(&out.y.data, &reference.y.data, &outside),
+            candide::quality::PSNR_CAP_DB
+        );
+    }
+}
+
+#[test]
+fn open_jaw_fills_the_mouth_dark() {
+    let (w, h) = (176, 144);
+    let (model, camera, base) = setup(w, h);
+    let reference = Frame::filled(w, h, 200, 128, 128);
+    let mut state = base.clone();
+    state.set_auv(&model, Auv::JawDrop, 0.8);
+    let (out, mask) = render(&model, &camera, &reference, &base, &state);
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let points = face.project_state(&camera, &state).unwrap();
+    // Midway between inner upper lip (87) and inner lower lip (40): inside the opening.
+    let mid = (points[87].position + points[40].position) / 2.0;
+    let (x, y) = (mid.x.round() as usize, mid.y.round() as usize);
+    assert!(
+        points[40].position.y - points[87].position.y > 3.0,
+        "the mouth opens"
+    );
+    assert_eq!(out.y.get(x, y), candide::render::MOUTH_INTERIOR_YUV[0]);
+    assert_eq!(
+        mask.data[y * w + x],
+        255,
+        "the mouth fill is part of the face mask"
+    );
+    // Closed mouth: no fill at all.
+    let (closed, _) = render(&model, &camera, &reference, &base, &base);
+    assert!(closed.y.data.iter().all(|&v| v == 200));
+}
+
+#[test]
+fn bad_sizes_are_errors() {
+    let (model, camera, base) = setup(64, 48);
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let target = face.project_state(&camera, &base).unwrap();
+    let source: Vec<DVec2> = target.iter().map(|p| p.position).collect();
+    let mut renderer = Renderer::new(&model, 64, 48, ChromaSiting::Center);
+    let wrong = Frame::filled(32, 32, 0, 0, 0);
+    let mut out = wrong.clone();
+    assert!(renderer
+        .render(&wrong, &source, &target, &mut out, None)
+        .is_err());
+    let reference = Frame::filled(64, 48, 0, 0, 0);
+    assert!(renderer
+        .render(&reference, &source[..10], &target[..10], &mut out, None)
+        .is_err());
+    // Vertices far outside the frame (or at the camera) are clipped, not a panic.
+    let mut wild = target.clone();
+    for p in wild.iter_mut().step_by(3) {
+        p.position = DVec2::new(1e9, -1e9);
+        p.depth = f64::NAN;
+    }
+    renderer
+        .render(&reference, &source, &wild, &mut out, None)
+        .unwrap();
+}

@@ -1,0 +1,185 @@
+//! Generates a synthetic face sequence with known ground truth (y4m + JSON).
+
+use candide::synthetic::{render_sequence, trajectory, GroundTruth, SyntheticConfig};
+use candide::{Auv, Model, ShapedFace};
+use clap::Parser;
+use facecodec_tests::draw::{contact_sheet, frame_to_rgb, mesh_overlay};
+use facecodec_tests::synth::Portrait;
+use facecodec_tests::video::{write_frame, y4m_encoder, VideoInfo};
+use facecodec_tests::ToolError;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::PathBuf;
+
+/// Render a talking, moving face from the committed portrait with Candide-3 placed on
+/// it, along a smooth random trajectory of head pose and animation units, and write
+/// the frames (y4m) and the exact per-frame parameters (JSON).
+///
+/// Example:
+///   facecodec-synth --size qcif --frames 90 --seed 1 -o synth_qcif.y4m --truth synth_qcif.json --sheet sheet.png
+#[derive(Parser, Debug)]
+#[command(version, verbatim_doc_comment)]
+struct Args {
+    /// Frame size: qcif (176x144), cif (352x288) or WxH.
+    #[arg(long, default_value = "qcif")]
+    size: String,
+    /// Number of frames.
+    #[arg(long, default_value_t = 90)]
+    frames: usize,
+    /// Seed of the trajectory (and of the noise).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output y4m file ("-" for stdout).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Ground-truth JSON file (default: the output with .json).
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Contact sheet PNG of the first, middle and last frames, with and without the mesh.
+    #[arg(long)]
+    sheet: Option<PathBuf>,
+    /// Largest rotation about each axis, degrees.
+    #[arg(long, default_value_t = 20.0)]
+    max_rotation: f64,
+    /// Largest AU activation (each AU sweeps 0..this).
+    #[arg(long, default_value_t = 0.8)]
+    max_au: f64,
+    /// Frames between key frames of the trajectory (smaller = faster motion).
+    #[arg(long, default_value_t = 15)]
+    keyframe_interval: usize,
+    /// Supersampling factor of the renderer.
+    #[arg(long, default_value_t = 4)]
+    supersample: usize,
+    /// Sensor noise: standard deviation on Y in code values (0 = none).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Slow lighting change: total gain drift over the clip (0.1 = 10 %).
+    #[arg(long, default_value_t = 0.0)]
+    lighting: f64,
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize), ToolError> {
+    match s.to_ascii_lowercase().as_str() {
+        "qcif" => Ok((176, 144)),
+        "cif" => Ok((352, 288)),
+        other => {
+            let (w, h) = other
+                .split_once('x')
+                .ok_or_else(|| ToolError::Usage(format!("--size {s:?}: use qcif, cif or WxH")))?;
+            let parse = |v: &str| {
+                v.parse::<usize>()
+                    .map_err(|_| ToolError::Usage(format!("--size {s:?}: use qcif, cif or WxH")))
+            };
+            Ok((parse(w)?, parse(h)?))
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), ToolError> {
+    let (width, height) = parse_size(&args.size)?;
+    if args.frames == 0 {
+        return Err(ToolError::Usage("--frames must be at least 1".into()));
+    }
+    let model = Model::candide3();
+    let config = SyntheticConfig {
+        frames: args.frames,
+        seed: args.seed,
+        supersample: args.supersample.clamp(1, 8),
+        max_rotation_deg: args.max_rotation,
+        units: Auv::TRACKED.to_vec(),
+        max_au: args.max_au,
+        keyframe_interval: args.keyframe_interval.max(1),
+        noise_sigma: args.noise.max(0.0),
+        lighting_drift: args.lighting,
+        ..SyntheticConfig::default()
+    };
+    let portrait = Portrait::new(&model, width, height, config.supersample)?;
+    eprintln!(
+        "placed Candide on the portrait: {:.2} px RMS from the hand-picked landmarks",
+        portrait.placement_rms_px
+    );
+    let states = trajectory(&model, &portrait.camera, &portrait.base, &config)?;
+    let info = VideoInfo {
+        width,
+        height,
+        fps: [30, 1],
+        pixel_aspect: [1, 1],
+        siting: candide::ChromaSiting::Center,
+    };
+    let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(std::fs::File::create(&args.output)?)
+    };
+    let mut encoder = y4m_encoder(BufWriter::new(sink), &info)?;
+    let sheet_frames = [0, args.frames / 2, args.frames - 1];
+    let mut sheet_images = Vec::new();
+    let face = ShapedFace::new(&model, &portrait.base.shape)?;
+    let progress = std::io::stderr().is_terminal();
+    render_sequence(
+        &model,
+        &portrait.camera,
+        &portrait.canvas,
+        &portrait.base,
+        &states,
+        &config,
+        |index, frame| {
+            write_frame(&mut encoder, &frame)
+                .map_err(|e| candide::CandideError::FrameSize(e.to_string()))?;
+            if sheet_frames.contains(&index) && args.sheet.is_some() {
+                let points = face.project_state(&portrait.camera, &states[index])?;
+                let zoom = if width <= 200 { 3 } else { 2 };
+                let plain = image::imageops::resize(
+                    &frame_to_rgb(&frame),
+                    width as u32 * zoom,
+                    height as u32 * zoom,
+                    image::imageops::FilterType::Triangle,
+                );
+                sheet_images.push((plain, mesh_overlay(&frame, &model, &points, zoom)));
+            }
+            if progress {
+                eprint!("\rframe {}/{}", index + 1, args.frames);
+            }
+            Ok(())
+        },
+    )?;
+    if progress {
+        eprintln!();
+    }
+    let truth_path = args
+        .truth
+        .clone()
+        .unwrap_or_else(|| args.output.with_extension("json"));
+    let truth = GroundTruth::new(
+        &model,
+        &portrait.camera,
+        (width, height),
+        info.fps,
+        &config,
+        &portrait.base,
+        &states,
+    );
+    std::fs::write(&truth_path, serde_json::to_vec_pretty(&truth)?)?;
+    if let Some(sheet) = &args.sheet {
+        let (plain, meshed): (Vec<_>, Vec<_>) = sheet_images.into_iter().unzip();
+        contact_sheet(&[plain, meshed]).save(sheet)?;
+        eprintln!(
+            "contact sheet (frames {sheet_frames:?}) written to {}",
+            sheet.display()
+        );
+    }
+    eprintln!(
+        "wrote {} frames {width}x{height} to {} and the truth to {}",
+        args.frames,
+        args.output.display(),
+        truth_path.display()
+    );
+    Ok(())
+}
+
+fn main() {
+    let args = Args::parse();
+    if let Err(e) = run(args) {
+        eprintln!("facecodec-synth: {e}");
+        std::process::exit(1);
+    }
+}

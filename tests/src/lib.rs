@@ -1,0 +1,49 @@
+//! Shared helpers of facecodec's end-to-end tests and tools: the synthetic-sequence
+//! set-up on the committed portrait, y4m files, mesh overlays and contact sheets,
+//! and the location of `../shared`.
+
+pub mod draw;
+pub mod synth;
+pub mod video;
+
+use std::path::PathBuf;
+
+/// The `shared` folder: `FACECODEC_SHARED`, else `shared` beside the workspace root.
+pub fn shared_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("FACECODEC_SHARED") {
+        return PathBuf::from(dir);
+    }
+    workspace_root()
+        .parent()
+        .map(|p| p.join("shared"))
+        .unwrap_or_else(|| PathBuf::from("../shared"))
+}
+
+/// The workspace root (the parent of this package's folder).
+pub fn workspace_root() -> PathBuf {
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    manifest.parent().map(PathBuf::from).unwrap_or(manifest)
+}
+
+/// A recorded sequence in `shared/data/sequences`, if that folder is present.
+pub fn shared_sequence(name: &str) -> Option<PathBuf> {
+    let path = shared_dir().join("data").join("sequences").join(name);
+    path.exists().then_some(path)
+}
+
+/// Errors of the test tools.
+#[derive(Debug, thiserror::Error)]
+pub enum ToolError {
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error("y4m: {0}")]
+    Y4m(String),
+    #[error("image: {0}")]
+    Image(#[from] image::ImageError),
+    #[error("model: {0}")]
+    Candide(#[from] candide::CandideError),
+    #[error("json: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("{0}")]
+    Usage(String),
+}
