@@ -1,1 +1,6 @@
+//! # facecodec encoder
+//!
+//! Sans-IO cores (calibration, motion analysis) over frames, with I/O at the edges.
 
+pub mod analysis;
+pub mod calibration;

@@ -1,0 +1,1 @@
+//! Motion analysis (work in progress).

@@ -1,0 +1,1 @@
+//! Automatic calibration (work in progress).

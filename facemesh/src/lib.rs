@@ -1,0 +1,1 @@
+//! Face detection and the 468-point face mesh (work in progress).
