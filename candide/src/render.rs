@@ -264,56 +264,51 @@ impl Renderer {
     }
 }
 
-/// Rasterises one triangle into `plane` (and `plane2` for the second chroma plane).
-/// Pixel centres are at integer coordinates; a pixel is inside when all three
-/// barycentric coordinates are ≥ 0 (either winding).
-fn raster(
-    tri: &[Vertex; 3],
-    fill: Fill,
-    depth: &mut [f32],
-    plane: &mut Plane,
-    mut plane2: Option<&mut Plane>,
-    mut mask: Option<&mut Mask>,
+/// Negated comparisons on purpose: NaN coordinates (a vertex at the camera) must fail
+/// every test and skip the triangle.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+/// Visits every pixel centre inside a triangle given by its three (x, y) corners:
+/// `visit(x, y, β, γ)` with β, γ the barycentric weights of the second and third
+/// corner. A pixel is inside when all three weights are ≥ 0 (either winding).
+#[inline(always)]
+pub fn scan_triangle(
+    corners: [(f32, f32); 3],
+    width: usize,
+    height: usize,
+    mut visit: impl FnMut(usize, usize, f32, f32),
 ) {
-    let [a, b, c] = *tri;
-    let area = (b.x - a.x) * (c.y - a.y) - (c.x - a.x) * (b.y - a.y);
-    if area.abs() < 1e-6 || !area.is_finite() {
+    let [a, b, c] = corners;
+    let area = (b.0 - a.0) * (c.1 - a.1) - (c.0 - a.0) * (b.1 - a.1);
+    if area.abs() < 1e-6 || !area.is_finite() || width == 0 || height == 0 {
         return;
     }
-    let (w, h) = (plane.width, plane.height);
-    let min_x = a.x.min(b.x).min(c.x).ceil().max(0.0);
-    let max_x = a.x.max(b.x).max(c.x).floor().min(w as f32 - 1.0);
-    let min_y = a.y.min(b.y).min(c.y).ceil().max(0.0);
-    let max_y = a.y.max(b.y).max(c.y).floor().min(h as f32 - 1.0);
-    if min_x > max_x || min_y > max_y {
+    let min_x = a.0.min(b.0).min(c.0).ceil().max(0.0);
+    let max_x = a.0.max(b.0).max(c.0).floor().min(width as f32 - 1.0);
+    let min_y = a.1.min(b.1).min(c.1).ceil().max(0.0);
+    let max_y = a.1.max(b.1).max(c.1).floor().min(height as f32 - 1.0);
+    if !(min_x <= max_x && min_y <= max_y) {
         return;
     }
     let inv = 1.0 / area;
-    // Barycentrics of b and c as affine functions of (x, y): β = βx·x + βy·y + β0.
-    let bx = (c.y - a.y) * inv;
-    let by = -(c.x - a.x) * inv;
-    let b0 = -(bx * a.x + by * a.y);
-    let cx = -(b.y - a.y) * inv;
-    let cy = (b.x - a.x) * inv;
-    let c0 = -(cx * a.x + cy * a.y);
-    // Attributes as affine functions too: value = a + β·(b − a) + γ·(c − a).
-    let affine = |va: f32, vb: f32, vc: f32| {
-        let (db, dc) = (vb - va, vc - va);
-        (bx * db + cx * dc, by * db + cy * dc, va + b0 * db + c0 * dc)
-    };
-    let (zx, zy, z0) = affine(a.z, b.z, c.z);
-    let (ux, uy, u0) = affine(a.sx, b.sx, c.sx);
-    let (vx, vy, v0) = affine(a.sy, b.sy, c.sy);
+    // β = βx·x + βy·y + β0 (weight of b), γ likewise (weight of c).
+    let bx = (c.1 - a.1) * inv;
+    let by = -(c.0 - a.0) * inv;
+    let b0 = -(bx * a.0 + by * a.1);
+    let cx = -(b.1 - a.1) * inv;
+    let cy = (b.0 - a.0) * inv;
+    let c0 = -(cx * a.0 + cy * a.1);
     const EPS: f32 = 1e-5;
     for y in (min_y as usize)..=(max_y as usize) {
         let yf = y as f32;
+        let beta_row = by * yf + b0;
+        let gamma_row = cy * yf + c0;
         // Span where β, γ and 1 − β − γ are all ≥ 0 on this row.
         let mut lo = min_x;
         let mut hi = max_x;
         for (kx, k0) in [
-            (bx, by * yf + b0),
-            (cx, cy * yf + c0),
-            (-bx - cx, 1.0 - (by + cy) * yf - b0 - c0),
+            (bx, beta_row),
+            (cx, gamma_row),
+            (-bx - cx, 1.0 - beta_row - gamma_row),
         ] {
             if kx.abs() < 1e-12 {
                 if k0 < -EPS {
@@ -328,37 +323,109 @@ fn raster(
                 }
             }
         }
-        if lo > hi {
+        if !(lo <= hi) {
             continue;
         }
-        let row = y * w;
         for x in (lo as usize)..=(hi as usize) {
             let xf = x as f32;
-            let z = zx * xf + zy * yf + z0;
-            let index = row + x;
-            if z >= depth[index] {
-                continue;
-            }
-            depth[index] = z;
-            match fill {
-                Fill::Texture(src, src2) => {
-                    let u = ux * xf + uy * yf + u0;
-                    let v = vx * xf + vy * yf + v0;
-                    plane.data[index] = (src.sample(u, v) + 0.5) as u8;
-                    if let (Some(p2), Some(s2)) = (plane2.as_deref_mut(), src2) {
-                        p2.data[index] = (s2.sample(u, v) + 0.5) as u8;
-                    }
-                }
-                Fill::Flat(v1, v2) => {
-                    plane.data[index] = v1;
-                    if let Some(p2) = plane2.as_deref_mut() {
-                        p2.data[index] = v2;
-                    }
-                }
-            }
-            if let Some(m) = mask.as_deref_mut() {
-                m.data[index] = 255;
-            }
+            visit(x, y, bx * xf + beta_row, cx * xf + gamma_row);
         }
     }
+}
+
+/// Which triangle is visible at each pixel centre (z-buffered), with its barycentric
+/// weights: what analysis needs to sample a face region in a texture.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Coverage {
+    pub width: usize,
+    pub height: usize,
+    /// Triangle index per pixel, `u32::MAX` where no triangle is visible.
+    pub triangle: Vec<u32>,
+    pub beta: Vec<f32>,
+    pub gamma: Vec<f32>,
+}
+
+/// Rasterises `faces` at `points` with a z-buffer (nearest wins, two-sided).
+pub fn coverage(
+    points: &[ImagePoint],
+    faces: &[[u16; 3]],
+    width: usize,
+    height: usize,
+) -> Coverage {
+    let n = width * height;
+    let mut out = Coverage {
+        width,
+        height,
+        triangle: vec![u32::MAX; n],
+        beta: vec![0.0; n],
+        gamma: vec![0.0; n],
+    };
+    let mut depth = vec![f32::INFINITY; n];
+    for (t, face) in faces.iter().enumerate() {
+        let Some(corners) = face
+            .iter()
+            .map(|&i| points.get(i as usize))
+            .collect::<Option<Vec<_>>>()
+        else {
+            continue;
+        };
+        let xy = [0, 1, 2].map(|k| (corners[k].position.x as f32, corners[k].position.y as f32));
+        let z = [0, 1, 2].map(|k| corners[k].depth as f32);
+        scan_triangle(xy, width, height, |x, y, b, c| {
+            let zz = z[0] + b * (z[1] - z[0]) + c * (z[2] - z[0]);
+            let i = y * width + x;
+            if zz < depth[i] {
+                depth[i] = zz;
+                out.triangle[i] = t as u32;
+                out.beta[i] = b;
+                out.gamma[i] = c;
+            }
+        });
+    }
+    out
+}
+
+/// Rasterises one triangle into `plane` (and `plane2` for the second chroma plane).
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN depth must fail the depth test
+fn raster(
+    tri: &[Vertex; 3],
+    fill: Fill,
+    depth: &mut [f32],
+    plane: &mut Plane,
+    mut plane2: Option<&mut Plane>,
+    mut mask: Option<&mut Mask>,
+) {
+    let [a, b, c] = *tri;
+    let (w, h) = (plane.width, plane.height);
+    let corners = [(a.x, a.y), (b.x, b.y), (c.x, c.y)];
+    let (dzb, dzc) = (b.z - a.z, c.z - a.z);
+    let (dub, duc) = (b.sx - a.sx, c.sx - a.sx);
+    let (dvb, dvc) = (b.sy - a.sy, c.sy - a.sy);
+    scan_triangle(corners, w, h, |x, y, beta, gamma| {
+        let z = a.z + beta * dzb + gamma * dzc;
+        let index = y * w + x;
+        if !(z < depth[index]) {
+            return;
+        }
+        depth[index] = z;
+        match fill {
+            Fill::Texture(src, src2) => {
+                let u = a.sx + beta * dub + gamma * duc;
+                let v = a.sy + beta * dvb + gamma * dvc;
+                plane.data[index] = (src.sample(u, v) + 0.5) as u8;
+                if let (Some(p2), Some(s2)) = (plane2.as_deref_mut(), src2) {
+                    p2.data[index] = (s2.sample(u, v) + 0.5) as u8;
+                }
+            }
+            Fill::Flat(v1, v2) => {
+                plane.data[index] = v1;
+                if let Some(p2) = plane2.as_deref_mut() {
+                    p2.data[index] = v2;
+                }
+            }
+        }
+        if let Some(m) = mask.as_deref_mut() {
+            m.data[index] = 255;
+        }
+    });
 }

@@ -9,7 +9,7 @@ use crate::face::{FaceState, ShapedFace};
 use crate::frame::{ChromaSiting, Frame};
 use crate::model::Model;
 use crate::render::Renderer;
-use crate::units::Auv;
+use crate::units::{Auv, ANTAGONISTIC_PAIRS};
 use glam::DVec2;
 use serde::{Deserialize, Serialize};
 
@@ -163,20 +163,41 @@ pub fn trajectory(
             hi,
         ));
     }
-    let mut unit_curves = Vec::new();
-    for &auv in &config.units {
-        let position = model.auv_position(auv).ok_or(CandideError::Dimension {
+    let position = |auv: Auv| {
+        model.auv_position(auv).ok_or(CandideError::Dimension {
             what: "animation unit missing from the model",
             expected: auv.number() as usize,
             got: 0,
-        })?;
-        let start = base.animation[position];
+        })
+    };
+    let mut unit_curves = Vec::new();
+    for &auv in &config.units {
+        let is_negative_partner = ANTAGONISTIC_PAIRS
+            .iter()
+            .any(|&(p, q)| q == auv && config.units.contains(&p));
+        if is_negative_partner {
+            continue;
+        }
+        let partner = ANTAGONISTIC_PAIRS
+            .iter()
+            .find(|&&(p, q)| p == auv && config.units.contains(&q))
+            .map(|&(_, q)| q);
+        let positive = position(auv)?;
+        let start = base.animation[positive];
+        // An antagonistic pair is one signed curve: > 0 drives the first unit, < 0 the
+        // second, so both sweep 0..max_au but are never active together.
+        let lo = if partner.is_some() {
+            -config.max_au
+        } else {
+            0.0
+        };
         let curve = spline(
-            &key_values(&mut rng, key_count, start, 0.0, config.max_au),
+            &key_values(&mut rng, key_count, start, lo, config.max_au),
             config.keyframe_interval,
             config.frames,
         );
-        unit_curves.push((position, curve));
+        let negative = partner.map(position).transpose()?;
+        unit_curves.push((positive, negative, curve));
     }
     let mut states = Vec::with_capacity(config.frames);
     for f in 0..config.frames {
@@ -186,8 +207,15 @@ pub fn trajectory(
             s.pose.rotation[axis] = value(axis);
             s.pose.translation[axis] = value(3 + axis);
         }
-        for (position, curve) in &unit_curves {
-            s.animation[*position] = curve[f].clamp(0.0, config.max_au);
+        for (positive, negative, curve) in &unit_curves {
+            let v = curve[f].clamp(-config.max_au, config.max_au);
+            match negative {
+                Some(n) => {
+                    s.animation[*positive] = v.max(0.0);
+                    s.animation[*n] = (-v).max(0.0);
+                }
+                None => s.animation[*positive] = v.max(0.0),
+            }
         }
         states.push(s);
     }

@@ -105,6 +105,11 @@ impl Auv {
     }
 }
 
+/// Antagonistic AU pairs (positive, negative): they move the same vertices in opposite,
+/// nearly collinear directions, so they are never active together. Eyes closed and
+/// upper lid raiser both move the upper lid (21/54: −0.062 vs +0.03 in y).
+pub const ANTAGONISTIC_PAIRS: [(Auv, Auv); 1] = [(Auv::EyesClosed, Auv::UpperLidRaiser)];
+
 /// MPEG-4 facial animation parameter units (R, Table 2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Fapu {

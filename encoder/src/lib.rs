@@ -4,3 +4,6 @@
 
 pub mod analysis;
 pub mod calibration;
+mod error;
+
+pub use error::EncoderError;

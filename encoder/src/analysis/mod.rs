@@ -1,1 +1,196 @@
-//! Motion analysis (work in progress).
+//! Motion analysis: per frame, the 6 global-motion parameters and the AU parameters,
+//! by optical flow, as a sans-IO core (frames in, parameters out).
+//!
+//! Two estimators share one interface ([`MotionEstimator`]):
+//! - [`paper::PaperEstimator`]: Mihalík & Michalčin 2007 — Sobel gradients at
+//!   projected vertices, global motion from 35 rigid feature vertices by least squares
+//!   on eq. (28)-(29) with multiple iterations, then each AU by eq. (30)-(34), frame to
+//!   frame, accumulated into an absolute state.
+//! - [`dense::DenseEstimator`] (the default): every pixel of the projected face
+//!   triangles, joint Gauss-Newton over pose + AUs + a gain/offset for lighting, a
+//!   coarse-to-fine pyramid, Huber weights, against the reference texture
+//!   (analysis by synthesis), so errors do not accumulate.
+
+pub mod dense;
+pub mod image;
+pub mod jacobian;
+pub mod paper;
+
+use candide::{Auv, Camera, FaceState, Frame, Model};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Which estimator to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// The paper's sparse, frame-to-frame estimator.
+    Paper,
+    /// Dense analysis-by-synthesis Gauss-Newton (default).
+    #[default]
+    Dense,
+}
+
+impl EstimatorKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorKind::Paper => "paper",
+            EstimatorKind::Dense => "dense",
+        }
+    }
+}
+
+/// Why analysis thinks the face is no longer tracked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum TrackingEvent {
+    /// The fit's robust residual is too high for the model to explain the frame.
+    ResidualTooHigh { residual: f64, limit: f64 },
+    /// Too much of the projected face is outside the frame.
+    FaceLeftFrame { visible_fraction: f64 },
+}
+
+/// The result of analysing one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameAnalysis {
+    pub frame: usize,
+    /// The absolute model state for this frame (pose, shape, all AUs).
+    pub state: FaceState,
+    /// Robust residual of the fit (grey levels, a σ estimate).
+    pub residual: f64,
+    /// Set when tracking is lost: calibration should re-initialise.
+    pub event: Option<TrackingEvent>,
+}
+
+impl FrameAnalysis {
+    /// The per-frame parameters in a flat, named form for JSON/CSV.
+    pub fn parameters(&self, model: &Model, units: &[Auv]) -> FrameParameters {
+        let p = &self.state.pose;
+        FrameParameters {
+            frame: self.frame,
+            rotation_deg: p.rotation.to_array().map(f64::to_degrees),
+            translation: p.translation.to_array(),
+            units: units
+                .iter()
+                .map(|&a| (a.name().to_string(), self.state.auv(model, a)))
+                .collect(),
+            residual: self.residual,
+            lost: self.event.is_some(),
+        }
+    }
+}
+
+/// Flat per-frame parameters (what `--stats`/JSON and CSV carry).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameParameters {
+    pub frame: usize,
+    pub rotation_deg: [f64; 3],
+    pub translation: [f64; 3],
+    pub units: BTreeMap<String, f64>,
+    pub residual: f64,
+    pub lost: bool,
+}
+
+/// CSV of parameters: a header line, then one line per frame.
+pub fn parameters_csv(rows: &[FrameParameters], units: &[Auv]) -> String {
+    let mut out = String::from("frame,theta_h_deg,theta_v_deg,theta_r_deg,t_h,t_v,t_r");
+    for u in units {
+        out.push(',');
+        out.push_str(u.name());
+    }
+    out.push_str(",residual,lost\n");
+    for r in rows {
+        out.push_str(&format!(
+            "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            r.frame,
+            r.rotation_deg[0],
+            r.rotation_deg[1],
+            r.rotation_deg[2],
+            r.translation[0],
+            r.translation[1],
+            r.translation[2]
+        ));
+        for u in units {
+            out.push_str(&format!(
+                ",{:.4}",
+                r.units.get(u.name()).copied().unwrap_or(0.0)
+            ));
+        }
+        out.push_str(&format!(",{:.3},{}\n", r.residual, r.lost as u8));
+    }
+    out
+}
+
+/// What every estimator starts from: the model, the camera, the reference frame and
+/// the calibrated state on it.
+#[derive(Debug, Clone)]
+pub struct AnalysisSetup {
+    pub model: Model,
+    pub camera: Camera,
+    pub reference: Frame,
+    pub calibration: FaceState,
+    /// The AUs to estimate.
+    pub units: Vec<Auv>,
+}
+
+/// Frames in, parameters out.
+pub trait MotionEstimator {
+    /// Analyses the next frame (frame 0 is the reference itself).
+    fn analyse(&mut self, frame: &Frame) -> Result<FrameAnalysis, crate::EncoderError>;
+    /// Restarts from a new calibration (after tracking loss), keeping the reference.
+    fn reset(&mut self, state: FaceState);
+}
+
+/// Builds the chosen estimator.
+pub fn estimator(
+    kind: EstimatorKind,
+    setup: AnalysisSetup,
+) -> Result<Box<dyn MotionEstimator>, crate::EncoderError> {
+    Ok(match kind {
+        EstimatorKind::Paper => Box::new(paper::PaperEstimator::new(setup)?),
+        EstimatorKind::Dense => Box::new(dense::DenseEstimator::new(
+            setup,
+            dense::DenseOptions::default(),
+        )?),
+    })
+}
+
+/// Bounds that keep AU values sane: the model's units are defined for 0..1
+/// ("fully activated" = 1); a little below 0 absorbs a reference that is not neutral.
+pub fn au_bounds(auv: Auv) -> (f64, f64) {
+    match auv {
+        Auv::JawDrop => (-0.1, 1.0),
+        _ => (-0.3, 1.0),
+    }
+}
+
+/// Fraction of the model's used vertices that project inside the frame.
+pub fn visible_fraction(
+    points: &[candide::ImagePoint],
+    used: &[bool],
+    width: usize,
+    height: usize,
+) -> f64 {
+    let mut total = 0usize;
+    let mut inside = 0usize;
+    for (p, &u) in points.iter().zip(used) {
+        if !u {
+            continue;
+        }
+        total += 1;
+        let (x, y) = (p.position.x, p.position.y);
+        if x >= 0.0
+            && y >= 0.0
+            && x <= width as f64 - 1.0
+            && y <= height as f64 - 1.0
+            && p.depth > 0.0
+        {
+            inside += 1;
+        }
+    }
+    if total == 0 {
+        0.0
+    } else {
+        inside as f64 / total as f64
+    }
+}

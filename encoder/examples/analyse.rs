@@ -1,0 +1,270 @@
+//! Runs motion analysis on a y4m sequence and reports what it found.
+//!
+//! With `--truth` (a synthetic sequence's ground-truth JSON) it starts from the true
+//! frame-0 state and prints the error of each parameter beside the error of always
+//! answering "no motion, neutral face". It always prints the re-synthesis PSNR
+//! (renderer driven by the estimated, unquantised parameters, texture = frame 0).
+//!
+//!   cargo run --release -p facecodec-encoder --example analyse -- synth.y4m --truth synth.json
+
+use candide::synthetic::GroundTruth;
+use candide::{Auv, FaceState, Mask, Model, Renderer, ShapedFace};
+use facecodec_encoder::analysis::{
+    estimator, parameters_csv, AnalysisSetup, EstimatorKind, FrameAnalysis,
+};
+use facecodec_tests::draw::{contact_sheet, mesh_overlay};
+use facecodec_tests::video::read_y4m;
+use glam::DVec2;
+use std::path::PathBuf;
+use std::time::Instant;
+
+struct Args {
+    input: PathBuf,
+    truth: Option<PathBuf>,
+    calibration: Option<PathBuf>,
+    estimator: EstimatorKind,
+    csv: Option<PathBuf>,
+    json: Option<PathBuf>,
+    overlay: Option<PathBuf>,
+    sheet: Option<PathBuf>,
+    units: Vec<Auv>,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut it = std::env::args().skip(1);
+    let mut args = Args {
+        input: PathBuf::new(),
+        truth: None,
+        calibration: None,
+        estimator: EstimatorKind::Dense,
+        csv: None,
+        json: None,
+        overlay: None,
+        sheet: None,
+        units: Auv::TRACKED.to_vec(),
+    };
+    while let Some(a) = it.next() {
+        let mut value = || it.next().ok_or(format!("{a} needs a value"));
+        match a.as_str() {
+            "--truth" => args.truth = Some(value()?.into()),
+            "--calibration" => args.calibration = Some(value()?.into()),
+            "--csv" => args.csv = Some(value()?.into()),
+            "--json" => args.json = Some(value()?.into()),
+            "--overlay" => args.overlay = Some(value()?.into()),
+            "--sheet" => args.sheet = Some(value()?.into()),
+            "--estimator" => {
+                args.estimator = match value()?.as_str() {
+                    "paper" => EstimatorKind::Paper,
+                    "dense" => EstimatorKind::Dense,
+                    other => return Err(format!("unknown estimator {other}")),
+                }
+            }
+            "--paper-units" => args.units = Auv::PAPER.to_vec(),
+            other if !other.starts_with("--") => args.input = other.into(),
+            other => return Err(format!("unknown option {other}")),
+        }
+    }
+    if args.input.as_os_str().is_empty() {
+        return Err("usage: analyse INPUT.y4m (--truth T.json | --calibration C.json) [--estimator dense|paper] [--csv F] [--json F] [--overlay DIR] [--sheet F.png] [--paper-units]".into());
+    }
+    Ok(args)
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("analyse: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let args = parse_args()?;
+    let model = Model::candide3();
+    let (info, frames) = read_y4m(std::fs::File::open(&args.input)?)?;
+    let truth: Option<GroundTruth> = match &args.truth {
+        Some(p) => Some(serde_json::from_slice(&std::fs::read(p)?)?),
+        None => None,
+    };
+    let (camera, calibration): (candide::Camera, FaceState) = match (&truth, &args.calibration) {
+        (Some(t), _) => (t.camera, t.base.clone()),
+        (None, Some(p)) => {
+            let v: serde_json::Value = serde_json::from_slice(&std::fs::read(p)?)?;
+            (
+                serde_json::from_value(v["camera"].clone())?,
+                serde_json::from_value(v["state"].clone())?,
+            )
+        }
+        _ => return Err("give --truth or --calibration".into()),
+    };
+    let reference = frames.first().ok_or("empty sequence")?.clone();
+    let setup = AnalysisSetup {
+        model: model.clone(),
+        camera,
+        reference: reference.clone(),
+        calibration: calibration.clone(),
+        units: args.units.clone(),
+    };
+    let mut est = estimator(args.estimator, setup)?;
+    let start = Instant::now();
+    let mut results: Vec<FrameAnalysis> = Vec::with_capacity(frames.len());
+    for f in &frames {
+        results.push(est.analyse(f)?);
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    println!(
+        "{}: {} frames {}x{}, estimator {}, {:.2} ms/frame ({:.0} fps, incl. pyramid/gradients)",
+        args.input.display(),
+        frames.len(),
+        info.width,
+        info.height,
+        args.estimator.name(),
+        1e3 * elapsed / frames.len() as f64,
+        frames.len() as f64 / elapsed
+    );
+    let lost = results.iter().filter(|r| r.event.is_some()).count();
+    println!("tracking-loss events: {lost}");
+
+    if let Some(t) = &truth {
+        report_truth_errors(&model, &results, t, &args.units);
+    }
+
+    // Re-synthesis: texture = frame 0, the estimated parameters, against the input.
+    let face = ShapedFace::new(&model, &calibration.shape)?;
+    let source: Vec<DVec2> = face
+        .project_state(&camera, &calibration)?
+        .iter()
+        .map(|p| p.position)
+        .collect();
+    let mut renderer = Renderer::new(&model, info.width, info.height, info.siting);
+    let mut out = reference.clone();
+    let mut mask = Mask::new(info.width, info.height);
+    let (mut frame_psnr, mut face_psnr, mut hold_psnr, mut hold_face) = (0.0, 0.0, 0.0, 0.0);
+    let mut sheet_rows = Vec::new();
+    let sheet_frames = [0, frames.len() / 2, frames.len() - 1];
+    for (k, (f, r)) in frames.iter().zip(&results).enumerate() {
+        let target = face.project_state(&camera, &r.state)?;
+        renderer.render(&reference, &source, &target, &mut out, Some(&mut mask))?;
+        if let Some(dir) = &args.overlay {
+            std::fs::create_dir_all(dir)?;
+            mesh_overlay(f, &model, &target, 2).save(dir.join(format!("frame{k:04}.png")))?;
+        }
+        if sheet_frames.contains(&k) {
+            sheet_rows.push((
+                mesh_overlay(f, &model, &target, 2),
+                facecodec_tests::draw::frame_to_rgb(&out),
+            ));
+        }
+        if k == 0 {
+            continue; // frame 0 is the texture itself
+        }
+        frame_psnr += candide::quality::psnr(&out.y.data, &f.y.data);
+        face_psnr += candide::quality::psnr_masked(&out.y.data, &f.y.data, &mask.data);
+        hold_psnr += candide::quality::psnr(&reference.y.data, &f.y.data);
+        hold_face += candide::quality::psnr_masked(&reference.y.data, &f.y.data, &mask.data);
+    }
+    let n = (frames.len() - 1).max(1) as f64;
+    println!(
+        "re-synthesis Y-PSNR (frames 1..N): whole frame {:.2} dB, Candide mask {:.2} dB; repeating frame 0: {:.2} / {:.2} dB",
+        frame_psnr / n,
+        face_psnr / n,
+        hold_psnr / n,
+        hold_face / n
+    );
+    let rows: Vec<_> = results
+        .iter()
+        .map(|r| r.parameters(&model, &args.units))
+        .collect();
+    if let Some(csv) = &args.csv {
+        std::fs::write(csv, parameters_csv(&rows, &args.units))?;
+    }
+    if let Some(json) = &args.json {
+        std::fs::write(json, serde_json::to_vec_pretty(&rows)?)?;
+    }
+    if let Some(sheet) = &args.sheet {
+        let (a, b): (Vec<_>, Vec<_>) = sheet_rows.into_iter().unzip();
+        let b = b
+            .into_iter()
+            .map(|i| {
+                image::imageops::resize(
+                    &i,
+                    i.width() * 2,
+                    i.height() * 2,
+                    image::imageops::FilterType::Triangle,
+                )
+            })
+            .collect();
+        contact_sheet(&[a, b]).save(sheet)?;
+    }
+    Ok(())
+}
+
+fn report_truth_errors(
+    model: &Model,
+    results: &[FrameAnalysis],
+    truth: &GroundTruth,
+    units: &[Auv],
+) {
+    let frames = results.len().min(truth.states.len());
+    let base = &truth.base;
+    // (name, estimate, truth, neutral answer)
+    type Row = (String, Vec<f64>, Vec<f64>, Vec<f64>);
+    let mut rows: Vec<Row> = Vec::new();
+    for axis in 0..3 {
+        let name = ["theta_h (deg)", "theta_v (deg)", "theta_r (deg)"][axis];
+        rows.push((
+            name.into(),
+            results
+                .iter()
+                .map(|r| r.state.pose.rotation[axis].to_degrees())
+                .collect(),
+            truth
+                .states
+                .iter()
+                .map(|s| s.pose.rotation[axis].to_degrees())
+                .collect(),
+            vec![base.pose.rotation[axis].to_degrees(); frames],
+        ));
+    }
+    for axis in 0..3 {
+        let name = ["t_h (pel)", "t_v (pel)", "t_r (pel)"][axis];
+        rows.push((
+            name.into(),
+            results
+                .iter()
+                .map(|r| r.state.pose.translation[axis])
+                .collect(),
+            truth
+                .states
+                .iter()
+                .map(|s| s.pose.translation[axis])
+                .collect(),
+            vec![base.pose.translation[axis]; frames],
+        ));
+    }
+    for &u in units {
+        rows.push((
+            u.name().into(),
+            results.iter().map(|r| r.state.auv(model, u)).collect(),
+            truth.states.iter().map(|s| s.auv(model, u)).collect(),
+            vec![0.0; frames],
+        ));
+    }
+    println!(
+        "{:<22} {:>10} {:>10} {:>14} {:>14}",
+        "parameter", "mean |err|", "max |err|", "no-motion mean", "no-motion max"
+    );
+    for (name, est, tru, neutral) in rows {
+        let err: Vec<f64> = (0..frames).map(|k| (est[k] - tru[k]).abs()).collect();
+        let base_err: Vec<f64> = (0..frames).map(|k| (neutral[k] - tru[k]).abs()).collect();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+        println!(
+            "{:<22} {:>10.4} {:>10.4} {:>14.4} {:>14.4}",
+            name,
+            mean(&err),
+            max(&err),
+            mean(&base_err),
+            max(&base_err)
+        );
+    }
+}

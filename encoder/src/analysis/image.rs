@@ -1,0 +1,156 @@
+//! Luminance images for analysis: f32 planes with Sobel gradients, and pyramids.
+
+use candide::Plane;
+
+/// One f32 image with its Sobel gradients (per pixel, i.e. the Sobel sums / 8).
+#[derive(Debug, Clone, Default)]
+pub struct GradientImage {
+    pub width: usize,
+    pub height: usize,
+    pub value: Vec<f32>,
+    /// ∂I/∂j (columns).
+    pub gx: Vec<f32>,
+    /// ∂I/∂i (rows).
+    pub gy: Vec<f32>,
+}
+
+/// What one bilinear look-up of an image and its gradients returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub value: f32,
+    pub gx: f32,
+    pub gy: f32,
+}
+
+impl GradientImage {
+    pub fn from_plane(plane: &Plane) -> GradientImage {
+        let value: Vec<f32> = plane.data.iter().map(|&v| v as f32).collect();
+        GradientImage::from_values(plane.width, plane.height, value)
+    }
+
+    pub fn from_values(width: usize, height: usize, value: Vec<f32>) -> GradientImage {
+        let mut img = GradientImage {
+            width,
+            height,
+            value,
+            gx: vec![0.0; width * height],
+            gy: vec![0.0; width * height],
+        };
+        img.compute_sobel();
+        img
+    }
+
+    /// Sobel operator (the paper's choice for the luminance derivatives), borders
+    /// replicated.
+    fn compute_sobel(&mut self) {
+        let (w, h) = (self.width, self.height);
+        if w == 0 || h == 0 {
+            return;
+        }
+        let v = &self.value;
+        for y in 0..h {
+            let ym = y.saturating_sub(1) * w;
+            let y0 = y * w;
+            let yp = (y + 1).min(h - 1) * w;
+            for x in 0..w {
+                let xm = x.saturating_sub(1);
+                let xp = (x + 1).min(w - 1);
+                let gx = (v[ym + xp] - v[ym + xm])
+                    + 2.0 * (v[y0 + xp] - v[y0 + xm])
+                    + (v[yp + xp] - v[yp + xm]);
+                let gy = (v[yp + xm] - v[ym + xm])
+                    + 2.0 * (v[yp + x] - v[ym + x])
+                    + (v[yp + xp] - v[ym + xp]);
+                self.gx[y0 + x] = gx / 8.0;
+                self.gy[y0 + x] = gy / 8.0;
+            }
+        }
+    }
+
+    /// Half-size image by 2x2 box filter (the next pyramid level).
+    pub fn downsample(&self) -> GradientImage {
+        let (w, h) = (self.width / 2, self.height / 2);
+        let mut value = vec![0.0; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let i = 2 * y * self.width + 2 * x;
+                value[y * w + x] = 0.25
+                    * (self.value[i]
+                        + self.value[i + 1]
+                        + self.value[i + self.width]
+                        + self.value[i + self.width + 1]);
+            }
+        }
+        GradientImage::from_values(w, h, value)
+    }
+
+    /// Is (x, y) inside the image, away from the border by `margin` pixels?
+    #[inline]
+    pub fn contains(&self, x: f32, y: f32, margin: f32) -> bool {
+        x >= margin
+            && y >= margin
+            && x <= self.width as f32 - 1.0 - margin
+            && y <= self.height as f32 - 1.0 - margin
+    }
+
+    /// Bilinear look-up of value and gradients; (x, y) must be inside (see `contains`).
+    #[inline]
+    pub fn sample(&self, x: f32, y: f32) -> Sample {
+        let x = x.clamp(0.0, (self.width - 1) as f32);
+        let y = y.clamp(0.0, (self.height - 1) as f32);
+        let x0 = (x as usize).min(self.width.saturating_sub(2));
+        let y0 = (y as usize).min(self.height.saturating_sub(2));
+        let fx = x - x0 as f32;
+        let fy = y - y0 as f32;
+        let i = y0 * self.width + x0;
+        let j = i + self.width;
+        let w00 = (1.0 - fx) * (1.0 - fy);
+        let w10 = fx * (1.0 - fy);
+        let w01 = (1.0 - fx) * fy;
+        let w11 = fx * fy;
+        let at = |p: &[f32]| w00 * p[i] + w10 * p[i + 1] + w01 * p[j] + w11 * p[j + 1];
+        Sample {
+            value: at(&self.value),
+            gx: at(&self.gx),
+            gy: at(&self.gy),
+        }
+    }
+
+    /// Bilinear look-up of the value only.
+    #[inline]
+    pub fn value_at(&self, x: f32, y: f32) -> f32 {
+        let x = x.clamp(0.0, (self.width - 1) as f32);
+        let y = y.clamp(0.0, (self.height - 1) as f32);
+        let x0 = (x as usize).min(self.width.saturating_sub(2));
+        let y0 = (y as usize).min(self.height.saturating_sub(2));
+        let fx = x - x0 as f32;
+        let fy = y - y0 as f32;
+        let i = y0 * self.width + x0;
+        let j = i + self.width;
+        let v = &self.value;
+        let top = v[i] + (v[i + 1] - v[i]) * fx;
+        let bottom = v[j] + (v[j + 1] - v[j]) * fx;
+        top + (bottom - top) * fy
+    }
+}
+
+/// A coarse-to-fine pyramid: level 0 is full size, each next level half the size.
+#[derive(Debug, Clone, Default)]
+pub struct Pyramid {
+    pub levels: Vec<GradientImage>,
+}
+
+impl Pyramid {
+    pub fn new(plane: &Plane, levels: usize) -> Pyramid {
+        let mut out = vec![GradientImage::from_plane(plane)];
+        for _ in 1..levels.max(1) {
+            let Some(last) = out.last() else { break };
+            if last.width < 16 || last.height < 16 {
+                break;
+            }
+            let next = last.downsample();
+            out.push(next);
+        }
+        Pyramid { levels: out }
+    }
+}

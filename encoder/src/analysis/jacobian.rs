@@ -1,0 +1,223 @@
+//! Projection of every vertex and its Jacobian with respect to the 6 pose parameters
+//! and the estimated AUs, all at once (the per-iteration work of both estimators).
+//! Same formulas as `candide::ShapedFace::jacobian` (tested against finite
+//! differences there), specialised: dense AU tables, no allocation per call.
+
+use candide::pose::rotation_derivatives;
+use candide::{Camera, FaceState, Model};
+use glam::{DVec2, DVec3};
+
+/// One estimated parameter: an AU, or a pair of antagonistic AUs that cannot both be
+/// active (eyes closed / upper lid raiser move the same lid in opposite directions,
+/// so their vectors are nearly collinear and only their difference is observable).
+/// A pair is one signed value s: positive unit = max(s, 0), negative unit = max(−s, 0).
+#[derive(Debug, Clone)]
+pub struct Channel {
+    pub positive: usize,
+    pub negative: Option<usize>,
+    pub positive_vectors: Vec<DVec3>,
+    pub negative_vectors: Vec<DVec3>,
+    pub bounds: (f64, f64),
+}
+
+impl Channel {
+    pub fn value(&self, state: &FaceState) -> f64 {
+        let p = state.animation.get(self.positive).copied().unwrap_or(0.0);
+        let n = self
+            .negative
+            .and_then(|u| state.animation.get(u).copied())
+            .unwrap_or(0.0);
+        p - n
+    }
+
+    /// Sets the channel (clamped to its bounds).
+    pub fn set(&self, state: &mut FaceState, value: f64) {
+        let v = value.clamp(self.bounds.0, self.bounds.1);
+        match self.negative {
+            Some(neg) => {
+                if let Some(slot) = state.animation.get_mut(self.positive) {
+                    *slot = v.max(0.0);
+                }
+                if let Some(slot) = state.animation.get_mut(neg) {
+                    *slot = (-v).max(0.0);
+                }
+            }
+            None => {
+                if let Some(slot) = state.animation.get_mut(self.positive) {
+                    *slot = v;
+                }
+            }
+        }
+    }
+
+    /// ∂(vertex displacement)/∂(channel value) at the current value.
+    fn vectors(&self, value: f64) -> (&[DVec3], f64) {
+        if self.negative.is_some() && value < 0.0 {
+            (&self.negative_vectors, -1.0)
+        } else {
+            (&self.positive_vectors, 1.0)
+        }
+    }
+}
+
+/// Antagonistic AU pairs estimated as one signed channel: (positive, negative).
+pub use candide::units::ANTAGONISTIC_PAIRS as ANTAGONISTS;
+
+/// Dense per-vertex displacements of the estimated channels.
+#[derive(Debug, Clone)]
+pub struct VertexBasis {
+    pub shaped: Vec<DVec3>,
+    pub channels: Vec<Channel>,
+}
+
+impl VertexBasis {
+    pub fn new(
+        model: &Model,
+        shape: &[f64],
+        units: &[candide::Auv],
+    ) -> Result<VertexBasis, crate::EncoderError> {
+        let shaped = model.shaped(shape)?;
+        let n = shaped.len();
+        let dense = |position: usize| {
+            let mut vectors = vec![DVec3::ZERO; n];
+            if let Some(unit) = model.animation_units.get(position) {
+                for &(v, d) in &unit.displacements {
+                    vectors[v as usize] += d;
+                }
+            }
+            vectors
+        };
+        let position = |a: candide::Auv| {
+            model
+                .auv_position(a)
+                .ok_or(crate::EncoderError::MissingUnit(a.name()))
+        };
+        let mut channels = Vec::new();
+        for &auv in units {
+            if ANTAGONISTS
+                .iter()
+                .any(|&(p, q)| q == auv && units.contains(&p))
+            {
+                continue; // folded into its positive partner's channel
+            }
+            let partner = ANTAGONISTS
+                .iter()
+                .find(|&&(p, q)| p == auv && units.contains(&q))
+                .map(|&(_, q)| q);
+            let positive = position(auv)?;
+            let (lo, hi) = super::au_bounds(auv);
+            let (negative, negative_vectors, bounds) = match partner {
+                Some(q) => {
+                    let neg = position(q)?;
+                    (Some(neg), dense(neg), (-super::au_bounds(q).1, hi))
+                }
+                None => (None, Vec::new(), (lo, hi)),
+            };
+            channels.push(Channel {
+                positive,
+                negative,
+                positive_vectors: dense(positive),
+                negative_vectors,
+                bounds,
+            });
+        }
+        Ok(VertexBasis { shaped, channels })
+    }
+
+    /// Number of parameters: 6 pose + the estimated channels.
+    pub fn parameter_count(&self) -> usize {
+        6 + self.channels.len()
+    }
+
+    /// Model-space vertices with all animation of `state` applied.
+    fn animated(&self, model: &Model, state: &FaceState, out: &mut Vec<DVec3>) {
+        out.clear();
+        out.extend_from_slice(&self.shaped);
+        for (unit, &w) in model.animation_units.iter().zip(&state.animation) {
+            if w == 0.0 {
+                continue;
+            }
+            for &(v, d) in &unit.displacements {
+                out[v as usize] += d * w;
+            }
+        }
+    }
+}
+
+/// Projected vertices and their Jacobians for one state.
+#[derive(Debug, Clone, Default)]
+pub struct ProjectedJacobians {
+    pub positions: Vec<DVec2>,
+    pub depths: Vec<f64>,
+    /// Per vertex, `2 * n` values: the ∂j row then the ∂i row, over the n parameters.
+    pub rows: Vec<f32>,
+    pub parameter_count: usize,
+    scratch: Vec<DVec3>,
+}
+
+impl ProjectedJacobians {
+    /// Fills positions and Jacobians for every vertex (`with_jacobian` false: positions only).
+    pub fn compute(
+        &mut self,
+        model: &Model,
+        basis: &VertexBasis,
+        camera: &Camera,
+        state: &FaceState,
+        with_jacobian: bool,
+    ) {
+        let n = basis.parameter_count();
+        self.parameter_count = n;
+        let mut animated = std::mem::take(&mut self.scratch);
+        basis.animated(model, state, &mut animated);
+        let pose = state.pose;
+        let rotation = pose.rotation_matrix();
+        let dr = rotation_derivatives(pose.rotation);
+        let count = animated.len();
+        self.positions.clear();
+        self.depths.clear();
+        self.rows.clear();
+        if with_jacobian {
+            self.rows.resize(count * 2 * n, 0.0);
+        }
+        for (v, &p) in animated.iter().enumerate() {
+            let rp = rotation * p;
+            let x = pose.scale * rp + pose.translation;
+            let projected = camera.project(x);
+            self.positions.push(projected.position);
+            self.depths.push(projected.depth);
+            if !with_jacobian {
+                continue;
+            }
+            let [dj, di] = camera.projection_derivative(x);
+            let row = &mut self.rows[v * 2 * n..(v + 1) * 2 * n];
+            let mut put = |k: usize, d: DVec3| {
+                row[k] = dj.dot(d) as f32;
+                row[n + k] = di.dot(d) as f32;
+            };
+            put(0, pose.scale * (dr[0] * p));
+            put(1, pose.scale * (dr[1] * p));
+            put(2, pose.scale * (dr[2] * p));
+            put(3, DVec3::X);
+            put(4, DVec3::Y);
+            put(5, DVec3::Z);
+            for (k, channel) in basis.channels.iter().enumerate() {
+                let (vectors, sign) = channel.vectors(channel.value(state));
+                // Eq. (24): the animation vector turns with the head.
+                put(6 + k, sign * pose.scale * (rotation * vectors[v]));
+            }
+        }
+        self.scratch = animated;
+    }
+}
+
+/// Adds a parameter step to a state: pose (6) then the channels (clamped).
+pub fn apply_step(state: &mut FaceState, basis: &VertexBasis, step: &[f64]) {
+    state.pose.rotation += DVec3::new(step[0], step[1], step[2]);
+    state.pose.translation += DVec3::new(step[3], step[4], step[5]);
+    for (k, channel) in basis.channels.iter().enumerate() {
+        if let Some(&d) = step.get(6 + k) {
+            let v = channel.value(state);
+            channel.set(state, v + d);
+        }
+    }
+}

@@ -1,1 +1,0 @@
-//! Automatic calibration (work in progress).

@@ -1,0 +1,374 @@
+//! Re-initialisation logic as a sans-IO state machine: it never runs a network itself.
+//! The driver feeds it what happened (a calibration attempt's result, a loss reported by
+//! motion analysis, a face flag) and it says what state the encoder is in and whether a
+//! new reference texture must be sent. [`CalibrationMachine::step`] is a convenience
+//! driver over any [`Calibrator`].
+
+use super::{Calibration, Calibrator, Result};
+use candide::{Frame, Pose};
+use serde::{Deserialize, Serialize};
+
+/// When a re-fit may keep the old reference texture: its pose must be close to the
+/// reference calibration's pose, so the reference frame's texture still fits the mesh.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ReinitOptions {
+    /// Largest difference of each rotation angle, degrees.
+    pub max_rotation_deg: f64,
+    /// Largest in-plane shift, in model units (the pupils are 0.613 apart).
+    pub max_shift: f64,
+    /// Largest relative change of scale.
+    pub max_scale_change: f64,
+    /// Face flag below which a calibrated face counts as lost.
+    pub min_face_flag: f32,
+}
+
+impl Default for ReinitOptions {
+    fn default() -> Self {
+        ReinitOptions {
+            max_rotation_deg: 5.0,
+            max_shift: 0.1,
+            max_scale_change: 0.06,
+            min_face_flag: 0.5,
+        }
+    }
+}
+
+impl ReinitOptions {
+    /// Whether a pose is close enough to the reference pose to reuse its texture.
+    pub fn pose_is_close(&self, reference: &Pose, new: &Pose) -> bool {
+        let dr = (new.rotation - reference.rotation)
+            .abs()
+            .max_element()
+            .to_degrees();
+        let shift = (new.translation - reference.translation)
+            .truncate()
+            .length()
+            / reference.scale.max(1e-9);
+        let scale = (new.scale / reference.scale.max(1e-9) - 1.0).abs();
+        dr <= self.max_rotation_deg && shift <= self.max_shift && scale <= self.max_scale_change
+    }
+}
+
+/// Why the face was lost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum LostReason {
+    /// Motion analysis reported it (residual too high, face left the frame, …).
+    Analysis { detail: String },
+    /// The face mesh's face flag dropped below the threshold (or no face was found).
+    FaceFlag { flag: Option<f32> },
+}
+
+/// Where the encoder stands.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "phase")]
+pub enum Phase {
+    /// No calibration yet: no face in the frames seen so far.
+    WaitingForFace { frames_without_face: usize },
+    /// Calibrated; motion analysis runs.
+    Calibrated,
+    /// Lost after having been calibrated; searching again every frame.
+    Lost {
+        reason: LostReason,
+        frames_lost: usize,
+    },
+}
+
+/// What one input did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "event")]
+pub enum CalibrationEvent {
+    /// Still no face since the start: keep waiting (nothing to encode yet).
+    WaitingForFace {
+        frame: usize,
+        frames_without_face: usize,
+    },
+    /// The first calibration: send the header and this frame as the reference texture.
+    Calibrated {
+        frame: usize,
+        calibration: Box<Calibration>,
+    },
+    /// Calibrated and not lost: nothing for calibration to do.
+    Tracking { frame: usize },
+    /// The face was just lost.
+    Lost { frame: usize, reason: LostReason },
+    /// Lost and not found again in this frame.
+    Searching { frame: usize, frames_lost: usize },
+    /// Found and fitted again after a loss. `needs_texture`: the pose differs from the
+    /// reference's, so a new reference texture (this frame) must be sent; otherwise the
+    /// old reference stays valid and tracking restarts from `calibration`'s state.
+    Recalibrated {
+        frame: usize,
+        calibration: Box<Calibration>,
+        needs_texture: bool,
+        frames_lost: usize,
+    },
+}
+
+/// The re-initialisation state machine.
+#[derive(Debug, Clone)]
+pub struct CalibrationMachine {
+    pub options: ReinitOptions,
+    phase: Phase,
+    /// The calibration whose frame is the current reference texture.
+    reference: Option<Calibration>,
+    /// The most recent fit (the state tracking restarts from).
+    current: Option<Calibration>,
+    /// Set on a loss: the calibrator's tracking state must be dropped before searching.
+    reset_pending: bool,
+}
+
+impl CalibrationMachine {
+    pub fn new(options: ReinitOptions) -> CalibrationMachine {
+        CalibrationMachine {
+            options,
+            phase: Phase::WaitingForFace {
+                frames_without_face: 0,
+            },
+            reference: None,
+            current: None,
+            reset_pending: false,
+        }
+    }
+
+    pub fn phase(&self) -> &Phase {
+        &self.phase
+    }
+
+    /// Whether this frame should be handed to the calibrator.
+    pub fn needs_calibration(&self) -> bool {
+        !matches!(self.phase, Phase::Calibrated)
+    }
+
+    pub fn reference(&self) -> Option<&Calibration> {
+        self.reference.as_ref()
+    }
+
+    pub fn current(&self) -> Option<&Calibration> {
+        self.current.as_ref()
+    }
+
+    /// True once after a loss: the driver must call [`Calibrator::reset`].
+    pub fn take_reset(&mut self) -> bool {
+        std::mem::take(&mut self.reset_pending)
+    }
+
+    /// The result of a calibration attempt on frame `frame` (None: no face found).
+    pub fn on_calibration(
+        &mut self,
+        frame: usize,
+        result: Option<Calibration>,
+    ) -> CalibrationEvent {
+        match (&mut self.phase, result) {
+            (
+                Phase::WaitingForFace {
+                    frames_without_face,
+                },
+                None,
+            ) => {
+                *frames_without_face += 1;
+                CalibrationEvent::WaitingForFace {
+                    frame,
+                    frames_without_face: *frames_without_face,
+                }
+            }
+            (Phase::WaitingForFace { .. }, Some(c)) => {
+                self.phase = Phase::Calibrated;
+                self.reference = Some(c.clone());
+                self.current = Some(c.clone());
+                CalibrationEvent::Calibrated {
+                    frame,
+                    calibration: Box::new(c),
+                }
+            }
+            (Phase::Lost { frames_lost, .. }, None) => {
+                *frames_lost += 1;
+                CalibrationEvent::Searching {
+                    frame,
+                    frames_lost: *frames_lost,
+                }
+            }
+            (Phase::Lost { frames_lost, .. }, Some(c)) => {
+                let frames_lost = *frames_lost;
+                let needs_texture = match &self.reference {
+                    Some(r) => {
+                        r.frame_size != c.frame_size
+                            || !self.options.pose_is_close(r.pose(), c.pose())
+                    }
+                    None => true,
+                };
+                if needs_texture {
+                    self.reference = Some(c.clone());
+                }
+                self.current = Some(c.clone());
+                self.phase = Phase::Calibrated;
+                CalibrationEvent::Recalibrated {
+                    frame,
+                    calibration: Box::new(c),
+                    needs_texture,
+                    frames_lost,
+                }
+            }
+            // Calibrated already: a fresh fit only updates the current state.
+            (Phase::Calibrated, Some(c)) => {
+                self.current = Some(c);
+                CalibrationEvent::Tracking { frame }
+            }
+            (Phase::Calibrated, None) => self.lose(frame, LostReason::FaceFlag { flag: None }),
+        }
+    }
+
+    /// Motion analysis (or anything else) says the face is lost. Ignored unless calibrated.
+    pub fn on_lost(&mut self, frame: usize, reason: LostReason) -> Option<CalibrationEvent> {
+        matches!(self.phase, Phase::Calibrated).then(|| self.lose(frame, reason))
+    }
+
+    /// The face flag of this frame while calibrated (None: no face found at all).
+    pub fn on_face_flag(&mut self, frame: usize, flag: Option<f32>) -> Option<CalibrationEvent> {
+        let lost = flag.is_none_or(|f| f < self.options.min_face_flag);
+        if lost {
+            self.on_lost(frame, LostReason::FaceFlag { flag })
+        } else {
+            None
+        }
+    }
+
+    fn lose(&mut self, frame: usize, reason: LostReason) -> CalibrationEvent {
+        self.phase = Phase::Lost {
+            reason: reason.clone(),
+            frames_lost: 0,
+        };
+        self.reset_pending = true;
+        CalibrationEvent::Lost { frame, reason }
+    }
+
+    /// One frame with a calibrator: calibrates when needed (after resetting it on a
+    /// loss), else reports `Tracking`. Face-flag watching and analysis losses are the
+    /// caller's (`on_face_flag`, `on_lost`).
+    pub fn step(
+        &mut self,
+        frame_index: usize,
+        frame: &Frame,
+        calibrator: &mut dyn Calibrator,
+    ) -> Result<CalibrationEvent> {
+        if !self.needs_calibration() {
+            return Ok(CalibrationEvent::Tracking { frame: frame_index });
+        }
+        if self.take_reset() {
+            calibrator.reset();
+        }
+        let result = calibrator.calibrate(frame)?;
+        Ok(self.on_calibration(frame_index, result))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::{FitQuality, MappingError, CALIBRATION_FORMAT};
+    use candide::Camera;
+    use glam::DVec3;
+
+    fn calibration(shift_x: f64, yaw_deg: f64) -> Calibration {
+        Calibration {
+            format: CALIBRATION_FORMAT,
+            model_version: "test".into(),
+            model_fingerprint: "0".into(),
+            frame_size: [176, 144],
+            camera: Camera::for_frame(176, 144, 1.0),
+            state: candide::FaceState {
+                shape: vec![0.0; 14],
+                pose: Pose {
+                    rotation: DVec3::new(0.0, yaw_deg.to_radians(), 0.0),
+                    translation: DVec3::new(shift_x, 0.0, 0.0),
+                    scale: 50.0,
+                },
+                animation: vec![0.0; 65],
+            },
+            quality: FitQuality {
+                rms_px: 0.0,
+                error: MappingError {
+                    iod_px: 30.0,
+                    mean_percent: 0.0,
+                    interior_mean_percent: 0.0,
+                    max_percent: 0.0,
+                    worst_vertex: 0,
+                },
+                face_flag: 1.0,
+                elapsed_ms: 0.0,
+            },
+        }
+    }
+
+    #[test]
+    fn waits_calibrates_loses_and_recalibrates() {
+        let mut m = CalibrationMachine::new(ReinitOptions::default());
+        assert!(m.needs_calibration());
+        assert_eq!(
+            m.on_calibration(0, None),
+            CalibrationEvent::WaitingForFace {
+                frame: 0,
+                frames_without_face: 1
+            }
+        );
+        assert!(matches!(
+            m.on_calibration(1, Some(calibration(0.0, 0.0))),
+            CalibrationEvent::Calibrated { frame: 1, .. }
+        ));
+        assert!(!m.needs_calibration());
+        // A good face flag changes nothing; a low one loses the face.
+        assert_eq!(m.on_face_flag(2, Some(0.9)), None);
+        assert!(matches!(
+            m.on_face_flag(3, Some(0.2)),
+            Some(CalibrationEvent::Lost { frame: 3, .. })
+        ));
+        assert!(m.take_reset());
+        assert!(!m.take_reset());
+        assert_eq!(
+            m.on_calibration(4, None),
+            CalibrationEvent::Searching {
+                frame: 4,
+                frames_lost: 1
+            }
+        );
+        // Found again close to the reference pose: no new texture.
+        match m.on_calibration(5, Some(calibration(2.0, 2.0))) {
+            CalibrationEvent::Recalibrated {
+                needs_texture,
+                frames_lost,
+                ..
+            } => {
+                assert!(!needs_texture);
+                assert_eq!(frames_lost, 1);
+            }
+            e => panic!("unexpected {e:?}"),
+        }
+        assert_eq!(m.reference().map(|r| r.pose().translation.x), Some(0.0));
+        assert_eq!(m.current().map(|r| r.pose().translation.x), Some(2.0));
+        // Lost by analysis, found turned away: a new texture, and a new reference.
+        assert!(m
+            .on_lost(
+                6,
+                LostReason::Analysis {
+                    detail: "residual".into()
+                }
+            )
+            .is_some());
+        match m.on_calibration(7, Some(calibration(0.0, 15.0))) {
+            CalibrationEvent::Recalibrated { needs_texture, .. } => assert!(needs_texture),
+            e => panic!("unexpected {e:?}"),
+        }
+        assert_eq!(
+            m.reference()
+                .map(|r| r.pose().rotation.y.to_degrees().round()),
+            Some(15.0)
+        );
+    }
+
+    #[test]
+    fn losses_are_ignored_before_calibration() {
+        let mut m = CalibrationMachine::new(ReinitOptions::default());
+        assert_eq!(m.on_face_flag(0, Some(0.1)), None);
+        assert!(matches!(m.phase(), Phase::WaitingForFace { .. }));
+    }
+}

@@ -1,0 +1,108 @@
+//! Detection and mesh together, as in MediaPipe's face-mesh graph: detect when there is
+//! no region of interest, else follow the previous frame's landmarks; detect again when
+//! the face flag drops.
+
+use crate::detector::{Detection, FaceDetector};
+use crate::error::Result;
+use crate::image::FrameFormat;
+use crate::mesh::{FaceMesh, MeshResult, Roi};
+use candide::Frame;
+use glam::DVec3;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerOptions {
+    pub format: FrameFormat,
+    /// A mesh whose face flag is below this is no face (MediaPipe: 0.5).
+    pub min_face_flag: f32,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        TrackerOptions {
+            format: FrameFormat::default(),
+            min_face_flag: 0.5,
+        }
+    }
+}
+
+/// The face found in one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackedFace {
+    /// 468 landmarks in frame pixels (see [`MeshResult::landmarks`]).
+    pub landmarks: Vec<DVec3>,
+    pub face_flag: f32,
+    pub roi: Roi,
+    /// The detection the ROI came from, when the detector ran for this frame.
+    pub detection: Option<Detection>,
+}
+
+/// Detector + mesh with the tracking ROI carried from frame to frame.
+pub struct FaceTracker {
+    detector: FaceDetector,
+    mesh: FaceMesh,
+    pub options: TrackerOptions,
+    roi: Option<Roi>,
+}
+
+impl FaceTracker {
+    /// Loads both networks (once; this takes a noticeable fraction of a second).
+    pub fn new(options: TrackerOptions) -> Result<FaceTracker> {
+        Ok(FaceTracker {
+            detector: FaceDetector::new()?,
+            mesh: FaceMesh::new()?,
+            options,
+            roi: None,
+        })
+    }
+
+    pub fn detector(&self) -> &FaceDetector {
+        &self.detector
+    }
+
+    pub fn mesh(&self) -> &FaceMesh {
+        &self.mesh
+    }
+
+    /// Forgets the tracking ROI, so that the next frame runs the detector.
+    pub fn reset(&mut self) {
+        self.roi = None;
+    }
+
+    /// Whether the next call will follow landmarks (true) or detect (false).
+    pub fn is_tracking(&self) -> bool {
+        self.roi.is_some()
+    }
+
+    /// The face in this frame, or None when there is none.
+    pub fn track(&mut self, frame: &Frame) -> Result<Option<TrackedFace>> {
+        let format = self.options.format;
+        if let Some(roi) = self.roi {
+            let result = self.mesh.run(frame, &format, &roi)?;
+            if result.face_flag >= self.options.min_face_flag {
+                return Ok(Some(self.accept(result, None)));
+            }
+            // Lost while tracking: the face may have moved out of the ROI; detect afresh.
+            self.roi = None;
+        }
+        let detections = self.detector.detect(frame, &format)?;
+        let Some(best) = detections.first().copied() else {
+            return Ok(None);
+        };
+        let roi = Roi::from_detection(&best, &format);
+        let result = self.mesh.run(frame, &format, &roi)?;
+        if result.face_flag < self.options.min_face_flag {
+            return Ok(None);
+        }
+        Ok(Some(self.accept(result, Some(best))))
+    }
+
+    fn accept(&mut self, result: MeshResult, detection: Option<Detection>) -> TrackedFace {
+        self.roi = Roi::from_landmarks(&result.landmarks, &self.options.format);
+        TrackedFace {
+            landmarks: result.landmarks,
+            face_flag: result.face_flag,
+            roi: result.roi,
+            detection,
+        }
+    }
+}

@@ -1,0 +1,52 @@
+//! Prints the reference-texture size and PSNR per JPEG quality on the first frame of
+//! the recorded sequences in `../shared` (FACECODEC_SHARED).
+//!
+//! `cargo run --release -p facecodec-protocol --example texture_sizes`
+
+use candide::Plane;
+use facecodec_protocol::{decode_texture, encode_texture};
+
+fn psnr(a: &Plane, b: &Plane) -> f64 {
+    let mse: f64 = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
+        .sum::<f64>()
+        / a.data.len() as f64;
+    10.0 * (255.0f64 * 255.0 / mse.max(1e-9)).log10()
+}
+
+fn main() {
+    for name in ["carphone_qcif.y4m", "miss_am_qcif.y4m", "akiyo_cif.y4m"] {
+        let Some(path) = facecodec_tests::shared_sequence(name) else {
+            println!("{name}: not found");
+            continue;
+        };
+        let Ok(file) = std::fs::File::open(path) else {
+            continue;
+        };
+        let Ok((_, frames)) = facecodec_tests::video::read_y4m(std::io::BufReader::new(file))
+        else {
+            continue;
+        };
+        let Some(f) = frames.first() else { continue };
+        for q in [20u8, 25, 30, 35, 40, 50, 60, 75] {
+            let Ok(bytes) = encode_texture(f, q) else {
+                continue;
+            };
+            let Ok(g) = decode_texture(&bytes, f.width(), f.height()) else {
+                continue;
+            };
+            println!(
+                "{name} {}x{} quality {q}: {} bytes, PSNR Y {:.2} U {:.2} V {:.2} dB",
+                f.width(),
+                f.height(),
+                bytes.len(),
+                psnr(&f.y, &g.y),
+                psnr(&f.u, &g.u),
+                psnr(&f.v, &g.v)
+            );
+        }
+    }
+}
