@@ -67,6 +67,8 @@ pub struct Renderer {
     siting: ChromaSiting,
     faces: Vec<[u16; 3]>,
     mouth: Vec<u16>,
+    outline: Vec<u16>,
+    skirt: bool,
     depth_luma: Vec<f32>,
     depth_chroma: Vec<f32>,
 }
@@ -86,9 +88,19 @@ impl Renderer {
             siting,
             faces: model.faces.clone(),
             mouth: model.mouth_loop().map(<[u16]>::to_vec).unwrap_or_default(),
+            outline: model.boundary_loops.first().cloned().unwrap_or_default(),
+            skirt: true,
             depth_luma: vec![f32::INFINITY; width * height],
             depth_chroma: vec![f32::INFINITY; cw * ch],
         }
+    }
+
+    /// Whether to draw the skirt: two rings of triangles around the mesh outline, behind
+    /// the face, that drag the surroundings (hair, ears, neck, the face edge Candide
+    /// does not cover) along with the head and fade to the still reference. Without
+    /// it, a moving head leaves its old outline in the picture. On by default.
+    pub fn set_skirt(&mut self, on: bool) {
+        self.skirt = on;
     }
 
     /// Renders the face at `target` (projected vertices in this frame), textured from
@@ -155,6 +167,11 @@ impl Renderer {
             })
             .collect();
         let mouth = self.mouth_fan(&vertices);
+        let skirt = if self.skirt {
+            self.skirt_triangles(&vertices)
+        } else {
+            Vec::new()
+        };
 
         // Chroma grid coordinates: c = (luma − offset) / 2.
         let (ox, oy) = self.siting.offset();
@@ -193,6 +210,18 @@ impl Renderer {
                 None,
             );
         }
+        for tri in &skirt {
+            raster(tri, luma_fill, &mut self.depth_luma, out_y, None, None);
+            let ctri = tri.map(|v| to_chroma(&v));
+            raster(
+                &ctri,
+                chroma_fill,
+                &mut self.depth_chroma,
+                out_u,
+                Some(out_v),
+                None,
+            );
+        }
         if let Some((fan, textured)) = mouth {
             let [my, mu, mv] = MOUTH_INTERIOR_YUV;
             let (lf, cf) = if textured {
@@ -214,6 +243,43 @@ impl Renderer {
             }
         }
         Ok(())
+    }
+
+    /// The skirt's triangles: ring 1 at 30 % beyond the outline (about the mesh's
+    /// centre in the reference) follows the outline's motion by 70 %, ring 2 at 80 %
+    /// stays still; both sit behind the face so the face wins the depth test.
+    fn skirt_triangles(&self, vertices: &[Vertex]) -> Vec<[Vertex; 3]> {
+        let n = self.outline.len();
+        if n < 3 {
+            return Vec::new();
+        }
+        let ring: Vec<Vertex> = self.outline.iter().map(|&i| vertices[i as usize]).collect();
+        let (mut cx, mut cy) = (0.0f32, 0.0f32);
+        for v in &ring {
+            cx += v.sx / n as f32;
+            cy += v.sy / n as f32;
+        }
+        let expand = |v: &Vertex, reach: f32, follow: f32, depth: f32| {
+            let (sx, sy) = (v.sx + reach * (v.sx - cx), v.sy + reach * (v.sy - cy));
+            Vertex {
+                x: sx + follow * (v.x - v.sx),
+                y: sy + follow * (v.y - v.sy),
+                z: v.z * depth,
+                sx,
+                sy,
+            }
+        };
+        let inner: Vec<Vertex> = ring.iter().map(|v| expand(v, 0.3, 0.7, 1.01)).collect();
+        let outer: Vec<Vertex> = ring.iter().map(|v| expand(v, 0.8, 0.0, 1.02)).collect();
+        let mut tris = Vec::with_capacity(4 * n);
+        for k in 0..n {
+            let m = (k + 1) % n;
+            tris.push([ring[k], ring[m], inner[k]]);
+            tris.push([ring[m], inner[m], inner[k]]);
+            tris.push([inner[k], inner[m], outer[k]]);
+            tris.push([inner[m], outer[m], outer[k]]);
+        }
+        tris
     }
 
     /// The fan that fills the mouth slit, and whether to texture it from the reference.

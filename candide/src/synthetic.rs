@@ -243,6 +243,9 @@ pub fn render_sequence(
         .map(|p| p.position)
         .collect();
     let mut renderer = Renderer::new(model, canvas.width(), canvas.height(), ChromaSiting::Center);
+    // The truth is the mesh alone: the skirt's warp of the surroundings is no model
+    // parameter, so the generator leaves it out.
+    renderer.set_skirt(false);
     let mut big = canvas.clone();
     let mut noise = SplitMix64::new(config.seed ^ 0x005e_ed0f_5e5e);
     let frames = states.len().max(1);

@@ -71,6 +71,8 @@ fn render(
         reference.height(),
         ChromaSiting::Center,
     );
+    // The whole-picture rule is tested without the skirt, which warps the surroundings.
+    renderer.set_skirt(false);
     let mut out = reference.clone();
     let mut mask = Mask::new(0, 0);
     renderer
@@ -178,4 +180,47 @@ fn bad_sizes_are_errors() {
     renderer
         .render(&reference, &source, &wild, &mut out, None)
         .unwrap();
+}
+
+#[test]
+fn the_skirt_drags_the_surroundings_along() {
+    let (w, h) = (176, 144);
+    let (model, camera, base) = setup(w, h);
+    let reference = texture(w, h);
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let source: Vec<DVec2> = face
+        .project_state(&camera, &base)
+        .unwrap()
+        .iter()
+        .map(|p| p.position)
+        .collect();
+    let mut moved = base.clone();
+    moved.pose.translation.x += 6.0;
+    let target = face.project_state(&camera, &moved).unwrap();
+    let mut renderer = Renderer::new(&model, w, h, ChromaSiting::Center);
+    let mut out = reference.clone();
+    let mut mask = Mask::new(w, h);
+    renderer
+        .render(&reference, &source, &target, &mut out, Some(&mut mask))
+        .unwrap();
+    // Just outside the outline on the side the head moved to: the skirt shifted the
+    // texture (not the reference), and the face mask does not include it.
+    let right = (0..113)
+        .filter(|&v| model.used_vertices[v])
+        .map(|v| target[v].position.x)
+        .fold(0.0, f64::max);
+    let x = (right + 2.0).round() as usize;
+    let y = (camera.i0.round()) as usize;
+    assert_eq!(mask.data[y * w + x], 0);
+    let changed = (y - 2..y + 3)
+        .filter(|&yy| out.y.get(x, yy) != reference.y.get(x, yy))
+        .count();
+    assert!(changed >= 3, "skirt left the surroundings still");
+    // Far away the frame is the reference.
+    assert_eq!(out.y.get(2, 2), reference.y.get(2, 2));
+    renderer.set_skirt(false);
+    renderer
+        .render(&reference, &source, &target, &mut out, Some(&mut mask))
+        .unwrap();
+    assert_eq!(out.y.get(x, y), reference.y.get(x, y));
 }

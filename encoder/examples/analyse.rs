@@ -12,6 +12,8 @@ use candide::{Auv, FaceState, Mask, Model, Renderer, ShapedFace};
 use facecodec_encoder::analysis::{
     estimator, parameters_csv, AnalysisSetup, EstimatorKind, FrameAnalysis,
 };
+use facecodec_encoder::calibration::{Calibration, Calibrator, CalibratorOptions, MeshCalibrator};
+use facecodec_facemesh::{face_oval_mask, FaceTracker, FrameFormat, TrackerOptions};
 use facecodec_tests::draw::{contact_sheet, mesh_overlay};
 use facecodec_tests::video::read_y4m;
 use glam::DVec2;
@@ -65,7 +67,7 @@ fn parse_args() -> Result<Args, String> {
         }
     }
     if args.input.as_os_str().is_empty() {
-        return Err("usage: analyse INPUT.y4m (--truth T.json | --calibration C.json) [--estimator dense|paper] [--csv F] [--json F] [--overlay DIR] [--sheet F.png] [--paper-units]".into());
+        return Err("usage: analyse INPUT.y4m [--truth T.json | --calibration C.json] [--estimator dense|paper] [--csv F] [--json F] [--overlay DIR] [--sheet F.png] [--paper-units]".into());
     }
     Ok(args)
 }
@@ -88,13 +90,46 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (camera, calibration): (candide::Camera, FaceState) = match (&truth, &args.calibration) {
         (Some(t), _) => (t.camera, t.base.clone()),
         (None, Some(p)) => {
-            let v: serde_json::Value = serde_json::from_slice(&std::fs::read(p)?)?;
-            (
-                serde_json::from_value(v["camera"].clone())?,
-                serde_json::from_value(v["state"].clone())?,
-            )
+            let c = Calibration::read(p, &model)?;
+            (c.camera, c.state)
         }
-        _ => return Err("give --truth or --calibration".into()),
+        (None, None) => {
+            // Automatic calibration on frame 0 (face detector + mesh + fit).
+            let mut calibrator = MeshCalibrator::new(
+                model.clone(),
+                CalibratorOptions {
+                    format: FrameFormat::new(info.pixel_aspect_f64(), info.siting),
+                    ..CalibratorOptions::default()
+                },
+            )?;
+            let c = calibrator
+                .calibrate(frames.first().ok_or("empty sequence")?)?
+                .ok_or("no face found in frame 0")?;
+            println!(
+                "calibrated frame 0 automatically: {:.2} % IOD mean landmark distance, {:.1} ms",
+                c.quality.error.mean_percent, c.quality.elapsed_ms
+            );
+            (c.camera, c.state)
+        }
+    };
+    // The face region of the quality figures: the filled face oval of the 468-point
+    // mesh on each original frame (independent of the tracker).
+    let face_masks: Option<Vec<Vec<u8>>> = if truth.is_none() {
+        let mut tracker = FaceTracker::new(TrackerOptions {
+            format: FrameFormat::new(info.pixel_aspect_f64(), info.siting),
+            ..TrackerOptions::default()
+        })?;
+        let mut masks = Vec::with_capacity(frames.len());
+        let mut last = vec![0u8; info.width * info.height];
+        for f in &frames {
+            if let Some(face) = tracker.track(f)? {
+                last = face_oval_mask(&face.landmarks, info.width, info.height);
+            }
+            masks.push(last.clone());
+        }
+        Some(masks)
+    } else {
+        None
     };
     let reference = frames.first().ok_or("empty sequence")?.clone();
     let setup = AnalysisSetup {
@@ -139,6 +174,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut out = reference.clone();
     let mut mask = Mask::new(info.width, info.height);
     let (mut frame_psnr, mut face_psnr, mut hold_psnr, mut hold_face) = (0.0, 0.0, 0.0, 0.0);
+    let (mut oval_psnr, mut hold_oval) = (0.0, 0.0);
     let mut sheet_rows = Vec::new();
     let sheet_frames = [0, frames.len() / 2, frames.len() - 1];
     for (k, (f, r)) in frames.iter().zip(&results).enumerate() {
@@ -161,6 +197,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         face_psnr += candide::quality::psnr_masked(&out.y.data, &f.y.data, &mask.data);
         hold_psnr += candide::quality::psnr(&reference.y.data, &f.y.data);
         hold_face += candide::quality::psnr_masked(&reference.y.data, &f.y.data, &mask.data);
+        if let Some(masks) = &face_masks {
+            oval_psnr += candide::quality::psnr_masked(&out.y.data, &f.y.data, &masks[k]);
+            hold_oval += candide::quality::psnr_masked(&reference.y.data, &f.y.data, &masks[k]);
+        }
     }
     let n = (frames.len() - 1).max(1) as f64;
     println!(
@@ -170,6 +210,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         hold_psnr / n,
         hold_face / n
     );
+    if face_masks.is_some() {
+        println!(
+            "FACE-REGION Y-PSNR (468-mesh face oval on the original, frames 1..N, capped 99): re-synthesis {:.2} dB, repeating frame 0 {:.2} dB",
+            oval_psnr / n,
+            hold_oval / n
+        );
+    }
     let rows: Vec<_> = results
         .iter()
         .map(|r| r.parameters(&model, &args.units))

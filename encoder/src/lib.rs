@@ -5,5 +5,7 @@
 pub mod analysis;
 pub mod calibration;
 mod error;
+pub mod pipeline;
+pub mod source;
 
 pub use error::EncoderError;

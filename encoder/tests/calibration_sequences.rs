@@ -132,3 +132,55 @@ fn spliced_blank_frames_make_the_machine_wait_redetect_and_resume() {
     .concat();
     assert_eq!(kinds, expected);
 }
+
+/// Pearson correlation of two series.
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn fitted_jaw_drop_follows_the_mouth_opening_on_carphone() {
+    // Carphone opens the mouth wide several times: per frame, the fitted jaw-drop unit
+    // must rise and fall with the gap between the inner lips (landmarks 13 and 14, in
+    // IOD), i.e. the jaw vertices follow the picture's jaw.
+    let (format, frames) = load("carphone_qcif.y4m");
+    let model = Model::candide3();
+    let jaw_position = model
+        .auv_position(candide::Auv::JawDrop)
+        .unwrap_or_else(|| panic!("no jaw drop unit"));
+    let mut cal = calibrator(format);
+    let (mut gaps, mut jaws) = (Vec::new(), Vec::new());
+    for (k, frame) in frames.iter().enumerate() {
+        let c = match cal.calibrate(frame) {
+            Ok(Some(c)) => c,
+            Ok(None) => panic!("carphone frame {k}: no face"),
+            Err(e) => panic!("carphone frame {k}: {e}"),
+        };
+        let lm = &cal
+            .last_observation()
+            .unwrap_or_else(|| panic!("no observation"))
+            .landmarks;
+        gaps.push((lm[13] - lm[14]).truncate().length() / c.quality.error.iod_px);
+        jaws.push(c.state.animation[jaw_position]);
+    }
+    let r = correlation(&gaps, &jaws);
+    let range = |v: &[f64]| {
+        v.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+            - v.iter().cloned().fold(f64::INFINITY, f64::min)
+    };
+    println!(
+        "carphone: jaw drop {:.2} .. range {:.2}, lip gap range {:.2} IOD, correlation {r:.3}",
+        jaws.iter().cloned().fold(f64::INFINITY, f64::min),
+        range(&jaws),
+        range(&gaps)
+    );
+    assert!(range(&gaps) > 0.2, "carphone should open the mouth");
+    assert!(r > 0.9, "fitted jaw vs lip gap correlation {r:.3}");
+    assert!(range(&jaws) > 0.3, "fitted jaw range {:.2}", range(&jaws));
+}

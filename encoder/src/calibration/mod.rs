@@ -18,34 +18,15 @@ pub use fit::{fit_to_landmarks, mapping_error, FitSettings, LandmarkFit, Mapping
 pub use machine::{CalibrationEvent, CalibrationMachine, LostReason, Phase, ReinitOptions};
 pub use mapping::{Correspondence, Region, MAPPING};
 
-use candide::{Camera, CandideError, FaceState, Frame, ImagePoint, Model, Pose, ShapedFace};
-use facecodec_facemesh::{FaceMeshError, FaceTracker, FrameFormat, TrackerOptions};
+use candide::{Camera, FaceState, Frame, ImagePoint, Model, Pose, ShapedFace};
+use facecodec_facemesh::{FaceTracker, FrameFormat, TrackerOptions};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
 
-/// Errors of calibration. (The encoder crate's `EncoderError` is owned elsewhere; this
-/// enum is meant to become one of its variants.)
-#[derive(Debug, thiserror::Error)]
-pub enum CalibrationError {
-    #[error("model: {0}")]
-    Model(#[from] CandideError),
-    #[error("face mesh: {0}")]
-    FaceMesh(#[from] FaceMeshError),
-    #[error("expected {expected} landmarks, got {got}")]
-    Landmarks { expected: usize, got: usize },
-    #[error("the model has no animation unit {0}")]
-    MissingUnit(&'static str),
-    #[error("fit: {0}")]
-    Fit(String),
-    #[error("calibration file: {0}")]
-    Json(#[from] serde_json::Error),
-    #[error("calibration file: {0}")]
-    Io(#[from] std::io::Error),
-    #[error("calibration was made for model {found}, this is {expected}")]
-    ModelMismatch { expected: String, found: String },
-}
+/// Calibration errors are the crate's one error type.
+pub use crate::EncoderError as CalibrationError;
 
 pub type Result<T> = std::result::Result<T, CalibrationError>;
 

@@ -1,0 +1,309 @@
+//! The `decode` command, run as a user would: outputs, metrics, and hostile input
+//! (unknown formats, truncation at many offsets, bit flips, another model): always a
+//! clean error or concealment, never a panic.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+const DECODE: &str = env!("CARGO_BIN_EXE_decode");
+const QCIF_FRAME: usize = 176 * 144 * 3 / 2;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures")
+        .join(name)
+}
+
+fn stream() -> Vec<u8> {
+    std::fs::read(fixture("carphone_clip_qcif.fcdc")).unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("facecodec-dcli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str], stdin: &[u8]) -> Output {
+    let mut child = Command::new(DECODE)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = child.stdin.take().unwrap();
+    let data = stdin.to_vec();
+    let writer = std::thread::spawn(move || {
+        let _ = input.write_all(&data);
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    out
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Exit 0 or 1 (never a panic's 101 or a signal), every stderr line prefixed `decode:`.
+fn assert_clean(o: &Output, what: &str) {
+    let e = stderr(o);
+    assert!(
+        matches!(o.status.code(), Some(0) | Some(1)),
+        "{what}: status {:?}, stderr {e}",
+        o.status
+    );
+    assert!(!e.contains("panicked"), "{what}: {e}");
+    for line in e.lines() {
+        assert!(
+            line.starts_with("decode: "),
+            "{what}: stray stderr line {line:?}"
+        );
+    }
+}
+
+/// y4m output: header line and the number of whole frames.
+fn y4m_frames(bytes: &[u8]) -> (String, usize) {
+    let nl = bytes.iter().position(|&b| b == b'\n').unwrap();
+    let header = String::from_utf8_lossy(&bytes[..nl]).into_owned();
+    let body = bytes.len() - nl - 1;
+    assert_eq!(body % (6 + QCIF_FRAME), 0, "whole frames only");
+    (header, body / (6 + QCIF_FRAME))
+}
+
+#[test]
+fn help_teaches_with_examples() {
+    let o = run(&["--help"], b"");
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    for needle in [
+        "Examples:",
+        "encode carphone_qcif.yuv | decode > out.y4m",
+        "--reference",
+        "face_psnr_db",
+    ] {
+        assert!(text.contains(needle), "--help lacks {needle:?}");
+    }
+}
+
+#[test]
+fn stdin_to_stdout_keeps_the_input_format() {
+    let o = run(&[], &stream());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+    let (header, frames) = y4m_frames(&o.stdout);
+    // The clip's own y4m header: size, rate, pixel aspect, chroma siting.
+    let clip = std::fs::read(fixture("carphone_clip_qcif.y4m")).unwrap();
+    let nl = clip.iter().position(|&b| b == b'\n').unwrap();
+    assert_eq!(header, String::from_utf8_lossy(&clip[..nl]));
+    assert_eq!(frames, 30);
+}
+
+#[test]
+fn png_and_stats_with_reference() {
+    let d = temp_dir("png");
+    let stats = d.join("stats.json");
+    let input = fixture("carphone_clip_qcif.fcdc");
+    let o = run(
+        &[
+            input.to_str().unwrap(),
+            "--png",
+            d.join("frames").to_str().unwrap(),
+            "--reference",
+            fixture("carphone_clip_qcif.y4m").to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
+        b"",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.stdout.is_empty(), "--png alone writes no y4m");
+    let pngs = std::fs::read_dir(d.join("frames")).unwrap().count();
+    assert_eq!(pngs, 30);
+    let img = image::open(d.join("frames/frame0029.png")).unwrap();
+    assert_eq!((img.width(), img.height()), (176, 144));
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(s["frames"], 30);
+    assert_eq!(s["concealed_frames"], 0);
+    let face = s["face_psnr_db"].as_f64().unwrap();
+    let frame = s["frame_psnr_db"].as_f64().unwrap();
+    assert_eq!(s["quality"]["psnr_frames"], 29, "frames 1..N");
+    assert!(face > 24.0 && face < 99.0, "face {face}");
+    assert!(frame > 20.0 && frame < 99.0, "frame {frame}");
+    let expected: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(fixture("carphone_clip_qcif.expected.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(s["parameter_checksum"], expected["parameter_checksum"]);
+}
+
+#[test]
+fn not_a_stream_is_refused_in_one_line() {
+    for (what, bytes) in [
+        (
+            "y4m",
+            std::fs::read(fixture("carphone_clip_qcif.y4m")).unwrap(),
+        ),
+        ("png", std::fs::read(fixture("astronaut.png")).unwrap()),
+        ("text", b"hello world, no stream here".to_vec()),
+    ] {
+        let o = run(&[], &bytes);
+        assert_clean(&o, what);
+        assert_eq!(o.status.code(), Some(1), "{what}");
+        let e = stderr(&o);
+        assert_eq!(e.lines().count(), 1, "{what}: {e}");
+        assert!(e.contains("not a facecodec stream"), "{what}: {e}");
+    }
+    let o = run(&[], b"");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("no stream header"), "{}", stderr(&o));
+    let o = run(&["/nonexistent/x.fcdc"], b"");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("cannot open"), "{}", stderr(&o));
+}
+
+#[test]
+fn truncation_at_many_offsets_is_an_error_or_a_shorter_video() {
+    let s = stream();
+    let mut offsets: Vec<usize> = (0..40).collect();
+    offsets.extend((40..s.len()).step_by(97));
+    offsets.push(s.len() - 1);
+    for cut in offsets {
+        let o = run(&[], &s[..cut]);
+        let what = format!("cut at {cut}");
+        assert_clean(&o, &what);
+        if cut < 300 {
+            // Inside the signature, header or texture: nothing to show.
+            assert_eq!(o.status.code(), Some(1), "{what}");
+        }
+        if o.status.code() == Some(1) && cut >= 6 {
+            let e = stderr(&o);
+            assert!(
+                e.contains("truncated") || e.contains("no stream header"),
+                "{what}: {e}"
+            );
+        }
+        if !o.stdout.is_empty() {
+            let (_, frames) = y4m_frames(&o.stdout);
+            assert!(frames <= 30, "{what}");
+        }
+    }
+}
+
+#[test]
+fn bit_flips_are_concealed_or_refused_never_a_panic() {
+    let s = stream();
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let mut concealed_runs = 0;
+    for case in 0..40 {
+        let mut b = s.clone();
+        let flips = 1 + (next() % 4) as usize;
+        for _ in 0..flips {
+            // Half the cases hit the parameter packets after the texture.
+            let at = if case % 2 == 0 {
+                (next() as usize) % b.len()
+            } else {
+                3000 + (next() as usize) % (b.len() - 3000)
+            };
+            b[at] ^= 1 << (next() % 8);
+        }
+        let o = run(&[], &b);
+        let what = format!("case {case}");
+        assert_clean(&o, &what);
+        if o.status.success() {
+            let (_, frames) = y4m_frames(&o.stdout);
+            // Damage in the parameter packets is concealed: the video keeps its length.
+            if case % 2 == 1 {
+                assert_eq!(frames, 30, "{what}: {}", stderr(&o));
+                if !stderr(&o).is_empty() {
+                    concealed_runs += 1;
+                }
+            }
+        }
+    }
+    assert!(
+        concealed_runs > 5,
+        "flips in parameter packets must be reported"
+    );
+}
+
+#[test]
+fn another_model_is_refused_clearly() {
+    let d = temp_dir("model");
+    let wfm = String::from_utf8(candide::CANDIDE3_WFM.to_vec()).unwrap();
+    let other = wfm.replacen(
+        "0.000000    1.061000    -0.371000",
+        "0.000000    1.071000    -0.371000",
+        1,
+    );
+    assert_ne!(other, wfm);
+    let path = d.join("other.wfm");
+    std::fs::write(&path, other).unwrap();
+    let o = run(&["--model", path.to_str().unwrap()], &stream());
+    assert_clean(&o, "other model");
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert_eq!(e.lines().count(), 1, "{e}");
+    assert!(
+        e.contains("model mismatch") && e.contains("fingerprint"),
+        "{e}"
+    );
+    // The same model from a file is accepted.
+    let same = d.join("same.wfm");
+    std::fs::write(&same, candide::CANDIDE3_WFM).unwrap();
+    let o = run(&["--model", same.to_str().unwrap()], &stream());
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// `encode … | decode > out.y4m` with the real binaries (the `encode` binary sits beside
+/// this one when the workspace is built, e.g. by `cargo test --workspace`).
+#[test]
+fn encode_pipe_decode() {
+    let encode =
+        Path::new(DECODE).with_file_name(format!("encode{}", std::env::consts::EXE_SUFFIX));
+    if !encode.exists() {
+        eprintln!(
+            "skipped: {} not built (run cargo test --workspace)",
+            encode.display()
+        );
+        return;
+    }
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let mut enc = Command::new(&encode)
+        .args([
+            clip.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pipe = enc.stdout.take().unwrap();
+    let dec = Command::new(DECODE)
+        .stdin(pipe)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = dec.wait_with_output().unwrap();
+    let e = enc.wait_with_output().unwrap();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (header, frames) = y4m_frames(&out.stdout);
+    assert!(
+        header.starts_with("YUV4MPEG2 W176 H144 F30000:1001"),
+        "{header}"
+    );
+    assert_eq!(frames, 30);
+}

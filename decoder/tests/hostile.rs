@@ -1,0 +1,127 @@
+//! Hostile input through the library (fast, so every offset): truncation at every byte
+//! of the committed stream, and random bit flips. Nothing panics; damage in the parameter
+//! packets is concealed and the video keeps its length.
+
+mod common;
+
+use common::*;
+use facecodec_decoder::{Notice, Origin};
+use facecodec_protocol::FrameOrigin;
+
+#[test]
+fn truncation_at_every_offset() {
+    let s = std::fs::read(fixture(CLIP_STREAM)).unwrap();
+    let full = decode_bytes(&s, 1 << 16);
+    assert_eq!(full.frames.len(), 30);
+    for cut in 0..s.len() {
+        let d = decode_bytes(&s[..cut], 1 << 16);
+        assert!(d.fatal.is_none(), "cut {cut}: {:?}", d.fatal);
+        // The header carries the frame count: once it is in, the video keeps its length.
+        if d.header {
+            assert_eq!(d.frames.len(), 30, "cut {cut}");
+        } else {
+            assert!(d.frames.is_empty(), "cut {cut}");
+        }
+        // Frames the stream delivered are those of the full decode.
+        let concealed = d
+            .notices
+            .iter()
+            .any(|n| matches!(n, Notice::Concealed { .. }));
+        for (k, v) in d.values.iter().enumerate() {
+            if d.origins[k] == Origin::Stream(FrameOrigin::Coded) && !concealed {
+                assert_eq!(
+                    v, &full.values[d.indices[k] as usize],
+                    "cut {cut} frame {k}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn random_bit_flips() {
+    let s = std::fs::read(fixture(CLIP_STREAM)).unwrap();
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let texture_end = 3000.min(s.len());
+    let mut reported = 0;
+    for case in 0..600 {
+        let mut b = s.clone();
+        let flips = 1 + (next() % 8) as usize;
+        let in_params = case % 2 == 1;
+        for _ in 0..flips {
+            let at = if in_params {
+                texture_end + (next() as usize) % (b.len() - texture_end)
+            } else {
+                (next() as usize) % b.len()
+            };
+            b[at] ^= 1 << (next() % 8);
+        }
+        let d = decode_bytes(&b, 1 + (next() % 5000) as usize);
+        if in_params {
+            assert!(d.fatal.is_none(), "case {case}: {:?}", d.fatal);
+            assert_eq!(d.frames.len(), 30, "case {case}: {:?}", d.notices);
+            assert_eq!(d.indices, (0..30).collect::<Vec<u64>>(), "case {case}");
+            if !d.notices.is_empty() {
+                reported += 1;
+            }
+        }
+    }
+    assert!(reported > 100, "damage must be reported ({reported})");
+}
+
+/// Well-formed packets (valid checks) with absurd contents: a camera at distance 0,
+/// a giant model scale, huge shape values and parameter levels. The renderer gets
+/// non-finite or far-away vertices; the decoder must still output every frame quickly.
+#[test]
+fn forged_but_well_formed_streams_render_without_panicking() {
+    use candide::{Auv, Model};
+    use facecodec_protocol::{Header, Packet, Refresh, StreamWriter};
+    let model = Model::candide3();
+    type Forge = Box<dyn Fn(&mut Header)>;
+    let cases: Vec<(&str, Forge)> = vec![
+        ("camera at distance 0", Box::new(|h| h.camera.d = 0.0)),
+        ("negative focal", Box::new(|h| h.camera.fx = -1e300)),
+        ("giant scale", Box::new(|h| h.model_scale = 1e300)),
+        ("zero scale", Box::new(|h| h.model_scale = 0.0)),
+        (
+            "huge shape",
+            Box::new(|h| h.shape.iter_mut().for_each(|s| *s = 3e38)),
+        ),
+        (
+            "huge base",
+            Box::new(|h| h.base.iter_mut().for_each(|s| *s = -3e38)),
+        ),
+    ];
+    for (what, forge) in cases {
+        let mut h = Header::new(&model, 64, 48, (30, 1), &Auv::TRACKED);
+        h.model_scale = 20.0;
+        forge(&mut h);
+        h.frame_count = Some(4);
+        let mut w = StreamWriter::new();
+        let mut bytes = Vec::new();
+        w.write_into(&Packet::Header(Box::new(h.clone())), &mut bytes)
+            .unwrap();
+        for (n, level) in [(0u64, 0i64), (1, 1 << 24), (2, -(1 << 24)), (3, 12345)] {
+            let p = Packet::Refresh(Refresh {
+                frame_index: n,
+                q: 47,
+                levels: vec![level; h.parameter_count()],
+            });
+            w.write_into(&p, &mut bytes).unwrap();
+        }
+        let start = std::time::Instant::now();
+        let d = decode_bytes(&bytes, 1 << 16);
+        assert!(d.fatal.is_none(), "{what}: {:?}", d.fatal);
+        assert_eq!(d.frames.len(), 4, "{what}: {:?}", d.notices);
+        assert!(start.elapsed().as_secs_f64() < 5.0, "{what}: too slow");
+        for f in &d.frames {
+            assert_eq!((f.width(), f.height()), (64, 48));
+        }
+    }
+}

@@ -1,0 +1,103 @@
+//! Recorded-file test: the committed stream of the committed clip must decode to the
+//! committed parameters (checksum) and frames (Y, U, V PSNR ≥ 60 dB against the stored
+//! decoded frames 0, 15 and 29).
+//!
+//! Regenerate deliberately, when the format or the encoder changes on purpose:
+//!
+//! ```sh
+//! FACECODEC_REGENERATE=1 cargo test -p facecodec-decoder --test recorded
+//! ```
+//!
+//! which re-encodes `tests/fixtures/carphone_clip_qcif.y4m` at 1000 bit/s with its committed
+//! calibration (library pipeline, same as `encode --calibration`) and rewrites
+//! `carphone_clip_qcif.fcdc`, `.expected.json` and `.decoded.y4m`.
+
+mod common;
+
+use candide::quality::psnr;
+use common::*;
+use facecodec_decoder::parameter_checksum;
+use facecodec_tests::video::{read_y4m, write_y4m, VideoInfo};
+use serde::{Deserialize, Serialize};
+
+const STORED: [usize; 3] = [0, 15, 29];
+
+#[derive(Debug, Serialize, Deserialize)]
+struct Expected {
+    frames: usize,
+    parameter_checksum: String,
+    stored_frames: Vec<usize>,
+    stream_bytes: usize,
+    bitrate_bps: f64,
+}
+
+fn regenerate() {
+    let encoded = encode_clip(1000.0);
+    let decoded = decode_bytes(&encoded.bytes, 1 << 16);
+    assert_eq!(decoded.frames.len(), 30);
+    std::fs::write(fixture(CLIP_STREAM), &encoded.bytes).unwrap();
+    let expected = Expected {
+        frames: decoded.frames.len(),
+        parameter_checksum: format!(
+            "{:016x}",
+            parameter_checksum(decoded.values.iter().map(Vec::as_slice))
+        ),
+        stored_frames: STORED.to_vec(),
+        stream_bytes: encoded.bytes.len(),
+        bitrate_bps: 1000.0,
+    };
+    std::fs::write(
+        fixture(CLIP_EXPECTED),
+        serde_json::to_string_pretty(&expected).unwrap() + "\n",
+    )
+    .unwrap();
+    let (info, _) = read_y4m(std::fs::File::open(fixture(CLIP)).unwrap()).unwrap();
+    let info = VideoInfo { ..info };
+    write_y4m(
+        std::fs::File::create(fixture(CLIP_FRAMES)).unwrap(),
+        &info,
+        STORED.iter().map(|&k| &decoded.frames[k]),
+    )
+    .unwrap();
+    eprintln!("regenerated {CLIP_STREAM}, {CLIP_EXPECTED}, {CLIP_FRAMES}");
+}
+
+#[test]
+fn committed_stream_decodes_to_the_committed_parameters_and_frames() {
+    if std::env::var_os("FACECODEC_REGENERATE").is_some() {
+        regenerate();
+    }
+    let bytes = std::fs::read(fixture(CLIP_STREAM)).unwrap();
+    let expected: Expected =
+        serde_json::from_str(&std::fs::read_to_string(fixture(CLIP_EXPECTED)).unwrap()).unwrap();
+    assert_eq!(bytes.len(), expected.stream_bytes);
+    // Any chunking gives the same result (the decoder is incremental).
+    for chunk in [1, 7, 1 << 16] {
+        let d = decode_bytes(&bytes, chunk);
+        assert!(d.fatal.is_none(), "{:?}", d.fatal);
+        assert!(
+            d.notices.is_empty(),
+            "clean stream, notices {:?}",
+            d.notices
+        );
+        assert_eq!(d.frames.len(), expected.frames);
+        assert_eq!(d.indices, (0..expected.frames as u64).collect::<Vec<_>>());
+        let sum = format!(
+            "{:016x}",
+            parameter_checksum(d.values.iter().map(Vec::as_slice))
+        );
+        assert_eq!(sum, expected.parameter_checksum, "chunk {chunk}");
+        let (_, stored) = read_y4m(std::fs::File::open(fixture(CLIP_FRAMES)).unwrap()).unwrap();
+        assert_eq!(stored.len(), expected.stored_frames.len());
+        for (s, &k) in stored.iter().zip(&expected.stored_frames) {
+            let f = &d.frames[k];
+            for (a, b) in [(&f.y, &s.y), (&f.u, &s.u), (&f.v, &s.v)] {
+                let p = psnr(&a.data, &b.data);
+                assert!(
+                    p >= 60.0,
+                    "frame {k}: PSNR {p:.2} dB against the stored frame"
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,319 @@
+//! The `encode` command, run as a user would: its errors and its outputs.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+const ENCODE: &str = env!("CARGO_BIN_EXE_encode");
+const QCIF_FRAME: usize = 176 * 144 * 3 / 2;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures")
+        .join(name)
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("facecodec-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str], stdin: Option<&[u8]>) -> Output {
+    let mut child = Command::new(ENCODE)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = child.stdin.take().unwrap();
+    let data = stdin.unwrap_or_default().to_vec();
+    let writer = std::thread::spawn(move || {
+        let _ = input.write_all(&data);
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    out
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A user error: exit status 1 and exactly one line on stderr, prefixed `encode:`.
+fn assert_user_error(o: &Output, needle: &str) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(1), "stderr: {e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert_eq!(e.trim_end().lines().count(), 1, "one line: {e}");
+    assert!(e.starts_with("encode: "), "{e}");
+    assert!(e.contains(needle), "expected {needle:?} in {e}");
+}
+
+/// The first `n` frames of the clip as raw I420.
+fn raw_clip(n: usize) -> Vec<u8> {
+    let y4m = std::fs::read(fixture("carphone_clip_qcif.y4m")).unwrap();
+    let start = y4m.iter().position(|&b| b == b'\n').unwrap() + 1;
+    let mut raw = Vec::new();
+    for k in 0..n {
+        let at = start + k * (6 + QCIF_FRAME) + 6;
+        raw.extend_from_slice(&y4m[at..at + QCIF_FRAME]);
+    }
+    raw
+}
+
+#[test]
+fn help_teaches_with_examples() {
+    let o = run(&["--help"], None);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    for needle in [
+        "Examples:",
+        "encode carphone_qcif.yuv | decode > out.y4m",
+        "--size",
+        "--stats",
+        "qcif",
+    ] {
+        assert!(text.contains(needle), "--help lacks {needle:?}");
+    }
+}
+
+#[test]
+fn raw_file_of_the_wrong_length_names_the_frame_size() {
+    let d = temp_dir("wrong-size");
+    let path = d.join("clip_qcif.yuv");
+    let mut raw = raw_clip(2);
+    raw.extend_from_slice(&[0; 1000]);
+    std::fs::write(&path, &raw).unwrap();
+    let o = run(&[path.to_str().unwrap(), "-o", "/dev/null"], None);
+    assert_user_error(&o, &format!("{QCIF_FRAME} bytes each"));
+    assert_user_error(&o, "176x144");
+    // The same bytes with a --size that does not divide them either.
+    let o = run(
+        &[path.to_str().unwrap(), "--size", "cif", "-o", "/dev/null"],
+        None,
+    );
+    assert_user_error(&o, "352x288");
+}
+
+#[test]
+fn raw_file_without_a_size_says_how_to_pass_it() {
+    let d = temp_dir("no-size");
+    // "mycif" is not the token "cif".
+    let path = d.join("mycif.yuv");
+    std::fs::write(&path, raw_clip(1)).unwrap();
+    let o = run(&[path.to_str().unwrap()], None);
+    assert_user_error(&o, "--size");
+    let o = run(&[path.to_str().unwrap(), "--size", "17"], None);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("WxH"), "{}", stderr(&o));
+}
+
+#[test]
+fn unknown_formats_are_refused() {
+    let d = temp_dir("unknown");
+    let path = d.join("notes.txt");
+    std::fs::write(&path, "hello, this is not a video\n").unwrap();
+    let o = run(&[path.to_str().unwrap()], None);
+    assert_user_error(&o, "unknown input format");
+    // Garbage on stdin without --size.
+    let o = run(&[], Some(b"GIF89a not a video at all"));
+    assert_user_error(&o, "unknown input format");
+    // A broken y4m header.
+    let o = run(&["-"], Some(b"YUV4MPEG2 W0 Hx\n"));
+    assert_eq!(o.status.code(), Some(1));
+    assert!(!stderr(&o).contains("panicked"));
+    // A y4m that is cut inside a frame.
+    let y4m = std::fs::read(fixture("carphone_clip_qcif.y4m")).unwrap();
+    let o = run(
+        &[
+            "-",
+            "--calibration",
+            fixture("carphone_clip_qcif.calibration.json")
+                .to_str()
+                .unwrap(),
+        ],
+        Some(&y4m[..y4m.len() - 500]),
+    );
+    assert_user_error(&o, "frame 29");
+    // A missing file.
+    let o = run(&["/nonexistent/clip.y4m"], None);
+    assert_user_error(&o, "cannot open");
+}
+
+#[test]
+fn raw_input_with_size_from_the_name_encodes_with_stats() {
+    let d = temp_dir("raw-stats");
+    let path = d.join("carphone_qcif.yuv");
+    std::fs::write(&path, raw_clip(10)).unwrap();
+    let out = d.join("out.fcdc");
+    let stats = d.join("stats.json");
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let o = run(
+        &[
+            path.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--bitrate",
+            "600",
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // stderr is not a terminal here: no progress line.
+    assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(&bytes[..4], b"FCDC");
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(s["frames"], 10);
+    assert_eq!(s["fps"], 30.0);
+    let num = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("stats lack {k}"));
+    let total = num("header_bytes") * 8.0 + num("texture_bytes") * 8.0 + num("parameter_bits");
+    assert_eq!(total, bytes.len() as f64 * 8.0);
+    let seconds = 10.0 / 30.0;
+    assert!((num("total_bitrate_bps") - bytes.len() as f64 * 8.0 / seconds).abs() < 1e-6);
+    assert!((num("parameter_bitrate_bps") - num("parameter_bits") / seconds).abs() < 1e-6);
+    assert!(num("texture_bytes") > 1000.0);
+}
+
+#[test]
+fn raw_on_stdin_needs_and_takes_a_size() {
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let raw = raw_clip(4);
+    let o = run(&["-", "--calibration", cal.to_str().unwrap()], Some(&raw));
+    assert_user_error(&o, "unknown input format");
+    let o = run(
+        &[
+            "-",
+            "--size",
+            "qcif",
+            "--fps",
+            "25",
+            "--calibration",
+            cal.to_str().unwrap(),
+        ],
+        Some(&raw),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(&o.stdout[..4], b"FCDC");
+    // A pipe that ends inside a frame is found when that frame is read.
+    let o = run(
+        &[
+            "-",
+            "--size",
+            "176x144",
+            "--calibration",
+            cal.to_str().unwrap(),
+        ],
+        Some(&raw[..raw.len() - 10]),
+    );
+    assert_user_error(&o, "ends inside frame 3");
+}
+
+#[test]
+fn stdin_to_stdout_gives_the_same_stream_as_files() {
+    let d = temp_dir("pipe");
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let out = d.join("a.fcdc");
+    let o = run(
+        &[
+            clip.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let y4m = std::fs::read(&clip).unwrap();
+    let o = run(&["--calibration", cal.to_str().unwrap()], Some(&y4m));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let file = std::fs::read(&out).unwrap();
+    // The committed stream was made this way (see decoder/tests/recorded.rs).
+    assert_eq!(
+        file,
+        std::fs::read(fixture("carphone_clip_qcif.fcdc")).unwrap()
+    );
+    // From a pipe the frame count is unknown when the header is written: the header
+    // differs (count 0 = unknown), everything after it is the same.
+    assert_eq!(o.stdout.len(), file.len());
+    let first_difference = o.stdout.iter().zip(&file).position(|(a, b)| a != b);
+    // Signature (6), then the Header packet: type, 2-byte length varint, payload, CRC-32.
+    assert!(file[8] & 0x80 == 0 && file[7] & 0x80 != 0, "2-byte length");
+    let payload = (file[7] & 0x7f) as usize | (file[8] as usize) << 7;
+    let header_end = 6 + 1 + 2 + payload + 4;
+    assert!(first_difference.is_some_and(|p| p < header_end));
+    assert_eq!(o.stdout[header_end..], file[header_end..]);
+}
+
+#[test]
+fn automatic_calibration_is_written_and_reusable() {
+    let d = temp_dir("autocal");
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let cal = d.join("cal.json");
+    let o = run(
+        &[
+            clip.to_str().unwrap(),
+            "--write-calibration",
+            cal.to_str().unwrap(),
+            "-o",
+            "/dev/null",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: serde_json::Value = serde_json::from_slice(&std::fs::read(&cal).unwrap()).unwrap();
+    assert_eq!(c["frame_size"], serde_json::json!([176, 144]));
+    let scale = c["state"]["pose"]["scale"].as_f64().unwrap();
+    assert!(
+        scale > 20.0 && scale < 80.0,
+        "model scale {scale} pels/unit on QCIF"
+    );
+    // A calibration for another frame size is refused.
+    let d2 = d.join("cif.yuv");
+    std::fs::write(&d2, vec![128u8; 352 * 288 * 3 / 2]).unwrap();
+    let o = run(
+        &[d2.to_str().unwrap(), "--calibration", cal.to_str().unwrap()],
+        None,
+    );
+    assert_user_error(&o, "176x144");
+}
+
+#[test]
+fn user_models_are_read_and_bad_ones_refused() {
+    let d = temp_dir("model");
+    let good = d.join("candide3.wfm");
+    std::fs::write(&good, candide::CANDIDE3_WFM).unwrap();
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let o = run(
+        &[
+            clip.to_str().unwrap(),
+            "--model",
+            good.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        o.stdout,
+        std::fs::read(fixture("carphone_clip_qcif.fcdc")).unwrap()
+    );
+    let bad = d.join("bad.wfm");
+    std::fs::write(&bad, "# VERTEX LIST:\n3\n0 0\n").unwrap();
+    let o = run(
+        &[clip.to_str().unwrap(), "--model", bad.to_str().unwrap()],
+        None,
+    );
+    assert_user_error(&o, "bad.wfm");
+}
