@@ -317,3 +317,53 @@ fn user_models_are_read_and_bad_ones_refused() {
     );
     assert_user_error(&o, "bad.wfm");
 }
+
+#[test]
+fn frames_without_a_face_first_are_waited_for_and_kept() {
+    let d = temp_dir("wait-face");
+    let path = d.join("blank_then_face_qcif.yuv");
+    // Three black frames (no face), then six frames of the clip.
+    let mut raw = Vec::new();
+    for _ in 0..3 {
+        raw.extend(std::iter::repeat_n(16u8, 176 * 144));
+        raw.extend(std::iter::repeat_n(128u8, QCIF_FRAME - 176 * 144));
+    }
+    raw.extend(raw_clip(6));
+    std::fs::write(&path, &raw).unwrap();
+    let stats = d.join("stats.json");
+    let out = d.join("out.fcdc");
+    let o = run(
+        &[
+            path.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
+        None,
+    );
+    let e = stderr(&o);
+    assert!(o.status.success(), "{e}");
+    assert!(e.contains("waiting"), "says it waits: {e}");
+    assert!(e.contains("face found in frame 3"), "{e}");
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(s["frames"], 9, "every input frame is in the stream");
+
+    // Only blank frames: a clear error, not a stream.
+    let only_blank = d.join("blank_qcif.yuv");
+    std::fs::write(&only_blank, &raw[..3 * QCIF_FRAME]).unwrap();
+    let o = run(
+        &[
+            only_blank.to_str().unwrap(),
+            "-o",
+            d.join("x.fcdc").to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("no face found in any of the 3 frames"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -29,8 +29,9 @@ impl VideoInfo {
 pub fn read_y4m(reader: impl Read) -> Result<(VideoInfo, Vec<Frame>), ToolError> {
     let mut decoder = y4m::decode(reader).map_err(|e| ToolError::Y4m(format!("{e:?}")))?;
     let siting = match decoder.get_colorspace() {
-        y4m::Colorspace::C420jpeg => ChromaSiting::Center,
-        y4m::Colorspace::C420 | y4m::Colorspace::C420mpeg2 => ChromaSiting::Left,
+        // Plain `C420` is centred as in ffmpeg's reader.
+        y4m::Colorspace::C420jpeg | y4m::Colorspace::C420 => ChromaSiting::Center,
+        y4m::Colorspace::C420mpeg2 => ChromaSiting::Left,
         y4m::Colorspace::C420paldv => ChromaSiting::TopLeft,
         other => {
             return Err(ToolError::Y4m(format!(

@@ -106,7 +106,11 @@ fn run(args: &Args) -> Result<(), BoxError> {
         return Err(format!("{input}: no frames in the input").into());
     };
 
-    // Calibration: from the file, else fitted on the first frame.
+    // Calibration: from the file, else fitted on the first frame with a face. Frames
+    // before the face appears are sent as copies of that frame (the stream needs a
+    // reference with a face), so the output keeps the input's frame count.
+    let mut first = first;
+    let mut waited = 0u64;
     let calibration = match &args.calibration {
         Some(p) => {
             let c = Calibration::read(p, &model)
@@ -125,11 +129,32 @@ fn run(args: &Args) -> Result<(), BoxError> {
             c
         }
         None => {
-            let c = calibrator(&model, &format)?.calibrate(&first)?;
-            c.ok_or(
-                "no face found in the first frame: the encoder needs a frontal face there \
-                 (or pass --calibration FILE)",
-            )?
+            let mut cal = calibrator(&model, &format)?;
+            loop {
+                if let Some(c) = cal.calibrate(&first)? {
+                    if waited > 0 {
+                        eprintln!(
+                            "encode: face found in frame {waited}; frames 0..{} are sent as copies of it",
+                            waited - 1
+                        );
+                    }
+                    break c;
+                }
+                if waited == 0 {
+                    eprintln!("encode: no face in frame 0: waiting for one");
+                }
+                waited += 1;
+                first = match source.next_frame()? {
+                    Some(f) => f,
+                    None => {
+                        return Err(format!(
+                            "no face found in any of the {waited} frames: the encoder needs a \
+                             frontal face (or pass --calibration FILE)"
+                        )
+                        .into())
+                    }
+                };
+            }
         }
     };
     if let Some(p) = &args.write_calibration {
@@ -210,7 +235,12 @@ fn run(args: &Args) -> Result<(), BoxError> {
                 bits as f64 / seconds
             );
         }
-        frame = source.next_frame()?;
+        frame = if waited > 0 {
+            waited -= 1;
+            Some(f)
+        } else {
+            source.next_frame()?
+        };
     }
     let (tail, mut stats) = session.finish()?;
     out.write_all(&tail)?;
