@@ -16,7 +16,7 @@
 
 use super::image::{GradientImage, Pyramid};
 use super::jacobian::{apply_step, ProjectedJacobians, VertexBasis};
-use super::{visible_fraction, AnalysisSetup, FrameAnalysis, MotionEstimator, TrackingEvent};
+use super::{loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
@@ -328,32 +328,15 @@ impl MotionEstimator for DenseEstimator {
             &self.state,
             false,
         );
-        let points: Vec<candide::ImagePoint> = self
-            .projection
-            .positions
-            .iter()
-            .zip(&self.projection.depths)
-            .map(|(&position, &depth)| candide::ImagePoint { position, depth })
-            .collect();
-        let visible = visible_fraction(
-            &points,
-            &self.setup.model.used_vertices,
-            frame.width(),
-            frame.height(),
-        );
         let residual = sigma as f64;
-        let event = if visible < self.options.min_visible {
-            Some(TrackingEvent::FaceLeftFrame {
-                visible_fraction: visible,
-            })
-        } else if !residual.is_finite() || residual > self.options.loss_residual {
-            Some(TrackingEvent::ResidualTooHigh {
-                residual,
-                limit: self.options.loss_residual,
-            })
-        } else {
-            None
-        };
+        let event = loss_event(
+            &self.projection,
+            &self.setup.model,
+            (frame.width(), frame.height()),
+            residual,
+            self.options.loss_residual,
+            self.options.min_visible,
+        );
         Ok(FrameAnalysis {
             frame: index,
             state: self.state.clone(),

@@ -194,3 +194,34 @@ pub fn visible_fraction(
         inside as f64 / total as f64
     }
 }
+
+/// The tracking-loss decision both estimators share: the face left the frame (too few
+/// vertices inside it), or the residual is more than the model can explain.
+pub(crate) fn loss_event(
+    projection: &jacobian::ProjectedJacobians,
+    model: &Model,
+    size: (usize, usize),
+    residual: f64,
+    residual_limit: f64,
+    min_visible: f64,
+) -> Option<TrackingEvent> {
+    let points: Vec<candide::ImagePoint> = projection
+        .positions
+        .iter()
+        .zip(&projection.depths)
+        .map(|(&position, &depth)| candide::ImagePoint { position, depth })
+        .collect();
+    let visible = visible_fraction(&points, &model.used_vertices, size.0, size.1);
+    if visible < min_visible {
+        Some(TrackingEvent::FaceLeftFrame {
+            visible_fraction: visible,
+        })
+    } else if !residual.is_finite() || residual > residual_limit {
+        Some(TrackingEvent::ResidualTooHigh {
+            residual,
+            limit: residual_limit,
+        })
+    } else {
+        None
+    }
+}

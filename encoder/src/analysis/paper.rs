@@ -14,7 +14,7 @@
 
 use super::image::GradientImage;
 use super::jacobian::{ProjectedJacobians, VertexBasis};
-use super::{visible_fraction, AnalysisSetup, FrameAnalysis, MotionEstimator, TrackingEvent};
+use super::{loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Auv, FaceState, Frame};
@@ -237,32 +237,15 @@ impl MotionEstimator for PaperEstimator {
             &self.state,
             false,
         );
-        let points: Vec<candide::ImagePoint> = self
-            .projection
-            .positions
-            .iter()
-            .zip(&self.projection.depths)
-            .map(|(&position, &depth)| candide::ImagePoint { position, depth })
-            .collect();
-        let visible = visible_fraction(
-            &points,
-            &self.setup.model.used_vertices,
-            frame.width(),
-            frame.height(),
-        );
         self.previous = Some(image);
-        let event = if visible < 0.6 {
-            Some(TrackingEvent::FaceLeftFrame {
-                visible_fraction: visible,
-            })
-        } else if residual > self.options.loss_residual {
-            Some(TrackingEvent::ResidualTooHigh {
-                residual,
-                limit: self.options.loss_residual,
-            })
-        } else {
-            None
-        };
+        let event = loss_event(
+            &self.projection,
+            &self.setup.model,
+            (frame.width(), frame.height()),
+            residual,
+            self.options.loss_residual,
+            0.6,
+        );
         Ok(FrameAnalysis {
             frame: index,
             state: self.state.clone(),
