@@ -16,7 +16,7 @@
 
 use super::image::{GradientImage, Pyramid};
 use super::jacobian::{apply_step, ProjectedJacobians, VertexBasis};
-use super::{loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
+use super::{check_frame_size, loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
@@ -291,13 +291,7 @@ fn robust_sigma(abs_residuals: &mut [f32]) -> f32 {
 
 impl MotionEstimator for DenseEstimator {
     fn analyse(&mut self, frame: &Frame) -> Result<FrameAnalysis, EncoderError> {
-        let reference = &self.setup.reference;
-        if frame.width() != reference.width() || frame.height() != reference.height() {
-            return Err(EncoderError::FrameSize {
-                expected: (reference.width(), reference.height()),
-                got: (frame.width(), frame.height()),
-            });
-        }
+        check_frame_size(&self.setup.reference, frame)?;
         let pyramid = Pyramid::new(&frame.y, self.levels.len());
         let mut sigma = 10.0f32;
         let coarsest = pyramid.levels.len().min(self.levels.len());

@@ -225,3 +225,17 @@ pub(crate) fn loss_event(
         None
     }
 }
+
+/// Every analysed frame must have the reference's size.
+pub(crate) fn check_frame_size(
+    reference: &Frame,
+    frame: &Frame,
+) -> Result<(), crate::EncoderError> {
+    if frame.width() != reference.width() || frame.height() != reference.height() {
+        return Err(crate::EncoderError::FrameSize {
+            expected: (reference.width(), reference.height()),
+            got: (frame.width(), frame.height()),
+        });
+    }
+    Ok(())
+}

@@ -14,7 +14,7 @@
 
 use super::image::GradientImage;
 use super::jacobian::{ProjectedJacobians, VertexBasis};
-use super::{loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
+use super::{check_frame_size, loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Auv, FaceState, Frame};
@@ -214,13 +214,7 @@ impl PaperEstimator {
 
 impl MotionEstimator for PaperEstimator {
     fn analyse(&mut self, frame: &Frame) -> Result<FrameAnalysis, EncoderError> {
-        let reference = &self.setup.reference;
-        if frame.width() != reference.width() || frame.height() != reference.height() {
-            return Err(EncoderError::FrameSize {
-                expected: (reference.width(), reference.height()),
-                got: (frame.width(), frame.height()),
-            });
-        }
+        check_frame_size(&self.setup.reference, frame)?;
         let image = GradientImage::from_plane(&frame.y);
         let index = self.frame_index;
         self.frame_index += 1;
