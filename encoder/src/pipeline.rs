@@ -28,8 +28,9 @@ pub use crate::EncoderError as PipelineError;
 pub struct EncodeSettings {
     /// Target bit rate of the parameter stream, bit/s.
     pub bitrate_bps: f64,
-    /// JPEG quality of the reference texture, 1..=100.
-    pub texture_quality: u8,
+    /// JPEG quality of the reference texture, 1..=100; None: the highest quality whose
+    /// texture fits [`texture_budget_bytes`].
+    pub texture_quality: Option<u8>,
     /// Animation units analysed and sent, in parameter order.
     pub units: Vec<Auv>,
     pub estimator: EstimatorKind,
@@ -39,7 +40,7 @@ impl Default for EncodeSettings {
     fn default() -> Self {
         EncodeSettings {
             bitrate_bps: 1000.0,
-            texture_quality: DEFAULT_TEXTURE_QUALITY,
+            texture_quality: None,
             units: Auv::TRACKED.to_vec(),
             estimator: EstimatorKind::Dense,
         }
@@ -121,12 +122,46 @@ pub struct EncodeSession {
     frames: u64,
     header_bytes: u64,
     texture_bytes: u64,
+    /// JPEG quality of the last texture sent.
+    texture_quality: u8,
     stream_bytes: u64,
     lost_frames: u64,
     recalibrations: u64,
     residual_sum: f64,
     reconstructed: Vec<(u64, Vec<f32>)>,
     keep_reconstructed: bool,
+}
+
+/// Bytes a ReferenceTexture packet adds around the JPEG data (type, length, frame
+/// index, codec, CRC), rounded up.
+const TEXTURE_PACKET_OVERHEAD: usize = 32;
+
+/// The reference texture's default budget: 3 KB for a QCIF frame, scaled with the
+/// pixel count, 1 KB at least and 8 KB at most (CIF and larger).
+pub fn texture_budget_bytes(width: usize, height: usize) -> usize {
+    let scaled = 3072.0 * (width * height) as f64 / (176.0 * 144.0);
+    scaled.clamp(1024.0, 8192.0) as usize
+}
+
+/// The highest JPEG quality (1..=95) whose texture fits `budget` bytes, by bisection
+/// (the JPEG grows with the quality); quality 1 when nothing fits.
+pub fn texture_within_budget(
+    frame: &candide::Frame,
+    budget: usize,
+) -> Result<(u8, Vec<u8>), PipelineError> {
+    let (mut lo, mut hi) = (1u8, 95u8);
+    let mut best = (1u8, encode_texture(frame, 1)?);
+    while lo <= hi {
+        let q = lo + (hi - lo) / 2;
+        let data = encode_texture(frame, q)?;
+        if data.len() <= budget {
+            best = (q, data);
+            lo = q + 1;
+        } else {
+            hi = q - 1;
+        }
+    }
+    Ok(best)
 }
 
 /// Cameras equal up to rounding (a calibration file's JSON may be 1 ulp off).
@@ -175,6 +210,20 @@ pub fn build_header(setup: &SessionSetup, units: &[Auv]) -> Header {
 }
 
 impl EncodeSession {
+    /// The reference texture at the chosen quality, or the best that fits the budget.
+    fn texture(&mut self, frame: &candide::Frame) -> Result<Vec<u8>, PipelineError> {
+        let (q, data) = match self.settings.texture_quality {
+            Some(q) => (q, encode_texture(frame, q)?),
+            None => {
+                // The budget counts the whole packet: leave room for its framing.
+                let budget = texture_budget_bytes(frame.width(), frame.height());
+                texture_within_budget(frame, budget.saturating_sub(TEXTURE_PACKET_OVERHEAD))?
+            }
+        };
+        self.texture_quality = q;
+        Ok(data)
+    }
+
     /// Starts a session; returns it with the first bytes (signature and Header). The
     /// reference texture is sent with the first frame pushed.
     pub fn new(
@@ -210,6 +259,7 @@ impl EncodeSession {
         let mut bytes = Vec::new();
         writer.write_into(&Packet::Header(Box::new(header.clone())), &mut bytes)?;
         let n = bytes.len() as u64;
+        let texture_quality = settings.texture_quality.unwrap_or(DEFAULT_TEXTURE_QUALITY);
         Ok((
             EncodeSession {
                 model: setup.model,
@@ -224,6 +274,7 @@ impl EncodeSession {
                 frames: 0,
                 header_bytes: n,
                 texture_bytes: 0,
+                texture_quality,
                 stream_bytes: n,
                 lost_frames: 0,
                 recalibrations: 0,
@@ -263,7 +314,7 @@ impl EncodeSession {
         }
         let mut bytes = Vec::new();
         if self.estimator.is_none() {
-            let data = encode_texture(frame, self.settings.texture_quality)?;
+            let data = self.texture(frame)?;
             let n = self.writer.write_into(
                 &Packet::ReferenceTexture(ReferenceTexture {
                     codec: texture_codec::JPEG_PLANES,
@@ -346,7 +397,7 @@ impl EncodeSession {
         self.rate.record_extra(bits);
         let mut bytes = Vec::new();
         self.drain(&mut bytes)?;
-        let data = encode_texture(reference, self.settings.texture_quality)?;
+        let data = self.texture(reference)?;
         let n = self.writer.write_into(
             &Packet::ReferenceTexture(ReferenceTexture {
                 codec: texture_codec::JPEG_PLANES,
@@ -407,7 +458,7 @@ impl EncodeSession {
             target_bitrate_bps: self.settings.bitrate_bps,
             header_bytes: self.header_bytes,
             texture_bytes: self.texture_bytes,
-            texture_quality: self.settings.texture_quality,
+            texture_quality: self.texture_quality,
             parameter_bits: report.total_bits,
             parameter_bitrate_bps: per_second(report.total_bits as f64),
             total_bytes: self.stream_bytes,

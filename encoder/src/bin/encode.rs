@@ -68,9 +68,10 @@ struct Args {
     /// Writes one PNG per frame with the tracked mesh drawn on the input (frameNNNN.png).
     #[arg(long, value_name = "DIR")]
     overlay: Option<PathBuf>,
-    /// JPEG quality of the reference texture, 1-100 (30: ≈ 2.7 KB at QCIF).
-    #[arg(long, default_value_t = facecodec_protocol::DEFAULT_TEXTURE_QUALITY, value_parser = clap::value_parser!(u8).range(1..=100), value_name = "Q")]
-    texture_quality: u8,
+    /// JPEG quality of the reference texture, 1-100 (default: the highest quality that
+    /// fits 3 KB at QCIF, scaled with the frame area, at most 8 KB).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=100), value_name = "Q")]
+    texture_quality: Option<u8>,
     /// Writes the encoder's figures as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     stats: Option<PathBuf>,
