@@ -190,37 +190,25 @@ impl Renderer {
             u: out_u,
             v: out_v,
         } = out;
+        // Every triangle is drawn twice: Y at full resolution, U and V on the chroma grid.
+        let mut draw = |tri: &[Vertex; 3], luma: Fill, chroma: Fill, mask: Option<&mut Mask>| {
+            raster(tri, luma, &mut self.depth_luma, out_y, None, mask);
+            let ctri = tri.map(|v| to_chroma(&v));
+            raster(
+                &ctri,
+                chroma,
+                &mut self.depth_chroma,
+                out_u,
+                Some(&mut *out_v),
+                None,
+            );
+        };
         for face in &self.faces {
             let tri = face.map(|i| vertices[i as usize]);
-            raster(
-                &tri,
-                luma_fill,
-                &mut self.depth_luma,
-                out_y,
-                None,
-                mask.as_deref_mut(),
-            );
-            let ctri = tri.map(|v| to_chroma(&v));
-            raster(
-                &ctri,
-                chroma_fill,
-                &mut self.depth_chroma,
-                out_u,
-                Some(out_v),
-                None,
-            );
+            draw(&tri, luma_fill, chroma_fill, mask.as_deref_mut());
         }
         for tri in &skirt {
-            raster(tri, luma_fill, &mut self.depth_luma, out_y, None, None);
-            let ctri = tri.map(|v| to_chroma(&v));
-            raster(
-                &ctri,
-                chroma_fill,
-                &mut self.depth_chroma,
-                out_u,
-                Some(out_v),
-                None,
-            );
+            draw(tri, luma_fill, chroma_fill, None);
         }
         if let Some((fan, textured)) = mouth {
             let [my, mu, mv] = MOUTH_INTERIOR_YUV;
@@ -230,16 +218,7 @@ impl Renderer {
                 (Fill::Flat(my, 0), Fill::Flat(mu, mv))
             };
             for tri in &fan {
-                raster(
-                    tri,
-                    lf,
-                    &mut self.depth_luma,
-                    out_y,
-                    None,
-                    mask.as_deref_mut(),
-                );
-                let ctri = tri.map(|v| to_chroma(&v));
-                raster(&ctri, cf, &mut self.depth_chroma, out_u, Some(out_v), None);
+                draw(tri, lf, cf, mask.as_deref_mut());
             }
         }
         Ok(())

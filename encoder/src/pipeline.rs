@@ -210,8 +210,13 @@ pub fn build_header(setup: &SessionSetup, units: &[Auv]) -> Header {
 }
 
 impl EncodeSession {
-    /// The reference texture at the chosen quality, or the best that fits the budget.
-    fn texture(&mut self, frame: &candide::Frame) -> Result<Vec<u8>, PipelineError> {
+    /// Sends `frame` as the reference texture (a ReferenceTexture packet) at the chosen
+    /// quality, or the best that fits the budget.
+    fn write_texture(
+        &mut self,
+        frame: &candide::Frame,
+        bytes: &mut Vec<u8>,
+    ) -> Result<(), PipelineError> {
         let (q, data) = match self.settings.texture_quality {
             Some(q) => (q, encode_texture(frame, q)?),
             None => {
@@ -221,7 +226,16 @@ impl EncodeSession {
             }
         };
         self.texture_quality = q;
-        Ok(data)
+        let n = self.writer.write_into(
+            &Packet::ReferenceTexture(ReferenceTexture {
+                codec: texture_codec::JPEG_PLANES,
+                frame_index: self.frames,
+                data,
+            }),
+            bytes,
+        )?;
+        self.texture_bytes += n as u64;
+        Ok(())
     }
 
     /// Starts a session; returns it with the first bytes (signature and Header). The
@@ -314,16 +328,7 @@ impl EncodeSession {
         }
         let mut bytes = Vec::new();
         if self.estimator.is_none() {
-            let data = self.texture(frame)?;
-            let n = self.writer.write_into(
-                &Packet::ReferenceTexture(ReferenceTexture {
-                    codec: texture_codec::JPEG_PLANES,
-                    frame_index: self.frames,
-                    data,
-                }),
-                &mut bytes,
-            )?;
-            self.texture_bytes += n as u64;
+            self.write_texture(frame, &mut bytes)?;
             self.estimator = Some(estimator(
                 self.settings.estimator,
                 AnalysisSetup {
@@ -397,16 +402,7 @@ impl EncodeSession {
         self.rate.record_extra(bits);
         let mut bytes = Vec::new();
         self.drain(&mut bytes)?;
-        let data = self.texture(reference)?;
-        let n = self.writer.write_into(
-            &Packet::ReferenceTexture(ReferenceTexture {
-                codec: texture_codec::JPEG_PLANES,
-                frame_index: self.frames,
-                data,
-            }),
-            &mut bytes,
-        )?;
-        self.texture_bytes += n as u64;
+        self.write_texture(reference, &mut bytes)?;
         self.stream_bytes = self.writer.bytes_written();
         self.estimator = Some(estimator(
             self.settings.estimator,

@@ -93,44 +93,49 @@ impl GradientImage {
             && y <= self.height as f32 - 1.0 - margin
     }
 
-    /// Bilinear look-up of value and gradients; (x, y) must be inside (see `contains`).
+    /// The top-left index of the 2x2 neighbourhood of (x, y), clamped, and its bilinear
+    /// weights (w00, w10, w01, w11).
     #[inline]
-    pub fn sample(&self, x: f32, y: f32) -> Sample {
+    fn bilinear(&self, x: f32, y: f32) -> (usize, [f32; 4]) {
         let x = x.clamp(0.0, (self.width - 1) as f32);
         let y = y.clamp(0.0, (self.height - 1) as f32);
         let x0 = (x as usize).min(self.width.saturating_sub(2));
         let y0 = (y as usize).min(self.height.saturating_sub(2));
         let fx = x - x0 as f32;
         let fy = y - y0 as f32;
-        let i = y0 * self.width + x0;
+        (
+            y0 * self.width + x0,
+            [
+                (1.0 - fx) * (1.0 - fy),
+                fx * (1.0 - fy),
+                (1.0 - fx) * fy,
+                fx * fy,
+            ],
+        )
+    }
+
+    #[inline]
+    fn interpolate(&self, plane: &[f32], i: usize, w: [f32; 4]) -> f32 {
         let j = i + self.width;
-        let w00 = (1.0 - fx) * (1.0 - fy);
-        let w10 = fx * (1.0 - fy);
-        let w01 = (1.0 - fx) * fy;
-        let w11 = fx * fy;
-        let at = |p: &[f32]| w00 * p[i] + w10 * p[i + 1] + w01 * p[j] + w11 * p[j + 1];
+        w[0] * plane[i] + w[1] * plane[i + 1] + w[2] * plane[j] + w[3] * plane[j + 1]
+    }
+
+    /// Bilinear look-up of value and gradients; (x, y) must be inside (see `contains`).
+    #[inline]
+    pub fn sample(&self, x: f32, y: f32) -> Sample {
+        let (i, w) = self.bilinear(x, y);
         Sample {
-            value: at(&self.value),
-            gx: at(&self.gx),
-            gy: at(&self.gy),
+            value: self.interpolate(&self.value, i, w),
+            gx: self.interpolate(&self.gx, i, w),
+            gy: self.interpolate(&self.gy, i, w),
         }
     }
 
     /// Bilinear look-up of the value only.
     #[inline]
     pub fn value_at(&self, x: f32, y: f32) -> f32 {
-        let x = x.clamp(0.0, (self.width - 1) as f32);
-        let y = y.clamp(0.0, (self.height - 1) as f32);
-        let x0 = (x as usize).min(self.width.saturating_sub(2));
-        let y0 = (y as usize).min(self.height.saturating_sub(2));
-        let fx = x - x0 as f32;
-        let fy = y - y0 as f32;
-        let i = y0 * self.width + x0;
-        let j = i + self.width;
-        let v = &self.value;
-        let top = v[i] + (v[i + 1] - v[i]) * fx;
-        let bottom = v[j] + (v[j + 1] - v[j]) * fx;
-        top + (bottom - top) * fy
+        let (i, w) = self.bilinear(x, y);
+        self.interpolate(&self.value, i, w)
     }
 }
 
