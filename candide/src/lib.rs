@@ -27,5 +27,5 @@ pub use face::{FaceState, ShapedFace, VertexJacobian};
 pub use frame::{ChromaSiting, Frame, Plane};
 pub use model::{Model, Unit, CANDIDE3_WFM};
 pub use pose::Pose;
-pub use render::{coverage, Coverage, Mask, Renderer};
+pub use render::{coverage, coverage_into, Coverage, Mask, Renderer};
 pub use units::{Auv, Fapu};

@@ -380,7 +380,7 @@ pub fn scan_triangle(
 
 /// Which triangle is visible at each pixel centre (z-buffered), with its barycentric
 /// weights: what analysis needs to sample a face region in a texture.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Coverage {
     pub width: usize,
     pub height: usize,
@@ -388,6 +388,8 @@ pub struct Coverage {
     pub triangle: Vec<u32>,
     pub beta: Vec<f32>,
     pub gamma: Vec<f32>,
+    /// Depth of the visible surface, `f32::INFINITY` where none.
+    pub depth: Vec<f32>,
 }
 
 /// Rasterises `faces` at `points` with a z-buffer (nearest wins, two-sided).
@@ -397,37 +399,49 @@ pub fn coverage(
     width: usize,
     height: usize,
 ) -> Coverage {
+    let mut out = Coverage::default();
+    coverage_into(points, faces, width, height, &mut out);
+    out
+}
+
+/// [`coverage`] into reused buffers (analysis calls it once per Gauss-Newton step).
+pub fn coverage_into(
+    points: &[ImagePoint],
+    faces: &[[u16; 3]],
+    width: usize,
+    height: usize,
+    out: &mut Coverage,
+) {
     let n = width * height;
-    let mut out = Coverage {
-        width,
-        height,
-        triangle: vec![u32::MAX; n],
-        beta: vec![0.0; n],
-        gamma: vec![0.0; n],
-    };
-    let mut depth = vec![f32::INFINITY; n];
+    out.width = width;
+    out.height = height;
+    for (buffer, fill) in [
+        (&mut out.beta, 0.0),
+        (&mut out.gamma, 0.0),
+        (&mut out.depth, f32::INFINITY),
+    ] {
+        buffer.clear();
+        buffer.resize(n, fill);
+    }
+    out.triangle.clear();
+    out.triangle.resize(n, u32::MAX);
     for (t, face) in faces.iter().enumerate() {
-        let Some(corners) = face
-            .iter()
-            .map(|&i| points.get(i as usize))
-            .collect::<Option<Vec<_>>>()
-        else {
+        let [Some(a), Some(b), Some(c)] = face.map(|i| points.get(i as usize)) else {
             continue;
         };
-        let xy = [0, 1, 2].map(|k| (corners[k].position.x as f32, corners[k].position.y as f32));
-        let z = [0, 1, 2].map(|k| corners[k].depth as f32);
-        scan_triangle(xy, width, height, |x, y, b, c| {
-            let zz = z[0] + b * (z[1] - z[0]) + c * (z[2] - z[0]);
+        let xy = [a, b, c].map(|p| (p.position.x as f32, p.position.y as f32));
+        let z = [a, b, c].map(|p| p.depth as f32);
+        scan_triangle(xy, width, height, |x, y, beta, gamma| {
+            let zz = z[0] + beta * (z[1] - z[0]) + gamma * (z[2] - z[0]);
             let i = y * width + x;
-            if zz < depth[i] {
-                depth[i] = zz;
+            if zz < out.depth[i] {
+                out.depth[i] = zz;
                 out.triangle[i] = t as u32;
-                out.beta[i] = b;
-                out.gamma[i] = c;
+                out.beta[i] = beta;
+                out.gamma[i] = gamma;
             }
         });
     }
-    out
 }
 
 /// Rasterises one triangle into `plane` (and `plane2` for the second chroma plane).

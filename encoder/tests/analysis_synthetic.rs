@@ -36,11 +36,10 @@ fn mean_error(values: impl Iterator<Item = (f64, f64)>) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
-#[test]
-fn dense_estimator_meets_the_targets_on_synthetic_truth() {
-    let model = Model::candide3();
-    let seq = sequence(&model);
-    let results = run(EstimatorKind::Dense, &model, &seq, &Auv::TRACKED);
+/// Mean rotation error (degrees, over the 3 axes) and the mean error of each AU,
+/// each printed beside the "no motion, neutral face" answer.
+fn dense_errors(model: &Model, seq: &SyntheticSequence) -> (f64, Vec<(Auv, f64)>) {
+    let results = run(EstimatorKind::Dense, model, seq, &Auv::TRACKED);
     assert!(
         results.iter().all(|r| r.event.is_none()),
         "no tracking loss on a clean sequence"
@@ -62,37 +61,73 @@ fn dense_estimator_meets_the_targets_on_synthetic_truth() {
         println!("rotation {axis}: mean error {err:.3}° (no motion: {neutral:.3}°)");
         rotation += err / 3.0;
     }
+    let units = Auv::TRACKED
+        .iter()
+        .map(|&auv| {
+            let err = mean_error(
+                results
+                    .iter()
+                    .zip(&seq.truth.states)
+                    .map(|(r, t)| (r.state.auv(model, auv), t.auv(model, auv))),
+            );
+            let neutral = mean_error(seq.truth.states.iter().map(|t| (0.0, t.auv(model, auv))));
+            println!(
+                "{}: mean error {err:.4} (neutral answer: {neutral:.4})",
+                auv.name()
+            );
+            (auv, err)
+        })
+        .collect();
+    (rotation, units)
+}
+
+fn assert_targets(rotation: f64, units: &[(Auv, f64)], skip: &[Auv]) {
     assert!(
         rotation < 0.3,
         "mean rotation error {rotation:.3}° (target < 0.3°)"
     );
-    // The eyelid pair (eyes closed / upper lid raiser) is below target at QCIF and is
-    // reported by the analyse tool, not asserted here.
-    for auv in [
-        Auv::JawDrop,
-        Auv::UpperLipRaiser,
-        Auv::BrowLowerer,
-        Auv::LipStretcher,
-        Auv::LipCornerDepressor,
-        Auv::OuterBrowRaiser,
-    ] {
-        let err = mean_error(
-            results
-                .iter()
-                .zip(&seq.truth.states)
-                .map(|(r, t)| (r.state.auv(&model, auv), t.auv(&model, auv))),
-        );
-        let neutral = mean_error(seq.truth.states.iter().map(|t| (0.0, t.auv(&model, auv))));
-        println!(
-            "{}: mean error {err:.4} (neutral answer: {neutral:.4})",
-            auv.name()
-        );
+    for &(auv, err) in units.iter().filter(|(auv, _)| !skip.contains(auv)) {
         assert!(
             err < 0.03,
             "{}: mean AU error {err:.4} (target < 0.03)",
             auv.name()
         );
     }
+}
+
+#[test]
+fn dense_estimator_meets_the_targets_on_synthetic_truth() {
+    let model = Model::candide3();
+    let (rotation, units) = dense_errors(&model, &sequence(&model));
+    // At QCIF the eyelid pair moves the lid by under 2 pixels, and the generator's 4x
+    // anti-aliasing differs from the renderer's bilinear warp by about that much
+    // (mean error 0.09 / 0.05 here; 0.008 / 0.025 with supersample 1 and 0.025 / 0.018
+    // at CIF, both asserted below).
+    assert_targets(rotation, &units, &[Auv::EyesClosed, Auv::UpperLidRaiser]);
+}
+
+#[test]
+fn dense_estimator_meets_every_au_target_at_cif() {
+    let model = Model::candide3();
+    let config = SyntheticConfig::default();
+    let seq = generate(&model, 352, 288, &config).expect("synthetic sequence");
+    let (rotation, units) = dense_errors(&model, &seq);
+    assert_targets(rotation, &units, &[]);
+}
+
+#[test]
+fn dense_estimator_is_exact_when_the_generator_renders_like_the_decoder() {
+    // Without anti-aliasing the generator draws exactly the model the analysis
+    // inverts, so what is left is the estimator's own error.
+    let model = Model::candide3();
+    let config = SyntheticConfig {
+        supersample: 1,
+        ..SyntheticConfig::default()
+    };
+    let seq = generate(&model, 176, 144, &config).expect("synthetic sequence");
+    let (rotation, units) = dense_errors(&model, &seq);
+    assert!(rotation < 0.03, "mean rotation error {rotation:.4}°");
+    assert_targets(rotation, &units, &[]);
 }
 
 #[test]
