@@ -6,6 +6,7 @@ pub mod analysis;
 pub mod calibration;
 mod error;
 pub mod pipeline;
+pub mod quantiser;
 pub mod source;
 
 pub use error::EncoderError;

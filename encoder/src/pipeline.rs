@@ -192,8 +192,9 @@ pub fn parameter_vector(model: &Model, state: &FaceState, units: &[Auv]) -> Vec<
     x
 }
 
-/// The header for a session (camera, shape, base state from the calibration).
-pub fn build_header(setup: &SessionSetup, units: &[Auv]) -> Header {
+/// The header for a session (camera, shape, base state from the calibration, and the
+/// quantiser steps that cost every parameter the same face MSE).
+pub fn build_header(setup: &SessionSetup, units: &[Auv]) -> Result<Header, PipelineError> {
     let f = &setup.format;
     let mut h = Header::new(&setup.model, f.width as u32, f.height as u32, f.fps, units);
     h.pixel_aspect = f.pixel_aspect;
@@ -202,11 +203,18 @@ pub fn build_header(setup: &SessionSetup, units: &[Auv]) -> Header {
     h.model_scale = setup.calibration.pose.scale;
     h.shape = setup.calibration.shape.iter().map(|&v| v as f32).collect();
     h.base = parameter_vector(&setup.model, &setup.calibration, units);
+    h.quant = crate::quantiser::equal_motion_table(
+        &setup.model,
+        &setup.camera,
+        &setup.calibration,
+        units,
+        f.width as u32,
+    )?;
     h.frame_count = setup
         .frame_count
         .and_then(|n| u32::try_from(n).ok())
         .filter(|&n| n < u32::MAX);
-    h
+    Ok(h)
 }
 
 impl EncodeSession {
@@ -263,7 +271,7 @@ impl EncodeSession {
             calibration,
             ..setup
         };
-        let header = build_header(&setup, &settings.units);
+        let header = build_header(&setup, &settings.units)?;
         header.validate()?;
         let fps = setup.format.fps_f64();
         let encoder =

@@ -11,11 +11,13 @@
 //!   quantisation, skip/interpolation, concealment, adaptive binary arithmetic coding.
 //! - [`rate`]: [`RateController`], the 2-s sliding-window rate control.
 //! - [`texture`]: the reference texture as three grayscale JPEG planes.
+//! - [`csv`]: parameter vectors as CSV rows (the CLIs' `--parameters`).
 //! - [`session`]: [`StreamDecoder`], the receiving side in one object (bytes → header,
 //!   texture, per-frame parameters, damage reports).
 
 pub mod arith;
 pub mod bytes;
+pub mod csv;
 pub mod error;
 pub mod packet;
 pub mod params;
@@ -26,6 +28,7 @@ pub mod stream;
 pub mod texture;
 pub mod trajectories;
 
+pub use csv::{parameters_csv_header, parameters_csv_row};
 pub use error::{ProtocolError, Result};
 pub use packet::{
     decode_packet, Header, Limits, Packet, Parameters, Recalibration, ReferenceTexture, Refresh,

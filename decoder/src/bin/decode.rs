@@ -34,6 +34,7 @@ Examples:
   decode clip.fcdc --png frames/                         # frames/frame0000.png ...
   decode clip.fcdc -o out.y4m --reference clip.y4m --stats stats.json
   decode clip.fcdc --model my_candide.wfm -o out.y4m     # the encoder's --model file
+  decode clip.fcdc -o out.y4m --parameters shown.csv     # per-frame head pose and AUs
 
 --stats writes JSON: frames, concealed frames, damage reports, decode speed, a checksum
 of the decoded parameters, and with --reference ORIGINAL.y4m the quality of frames 1..N
@@ -61,6 +62,10 @@ struct Args {
     /// Writes the decoder's figures as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     stats: Option<PathBuf>,
+    /// Writes the decoded parameters of every output frame as CSV (the columns of
+    /// `encode --parameters`: frame, 3 rotations in rad, 3 translations in pel, AUs).
+    #[arg(long, value_name = "FILE.csv")]
+    parameters: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -371,6 +376,18 @@ fn run(args: &Args) -> Result<(), DecodeError> {
             quality,
         };
         std::fs::write(p, serde_json::to_string_pretty(&stats)?).map_err(|e| {
+            std::io::Error::new(e.kind(), format!("cannot write {}: {e}", p.display()))
+        })?;
+    }
+    if let Some(p) = &args.parameters {
+        let mut csv = facecodec_protocol::parameters_csv_header(&header.aus);
+        for (index, values) in state.values.iter().enumerate() {
+            csv.push_str(&facecodec_protocol::parameters_csv_row(
+                index as u64,
+                values,
+            ));
+        }
+        std::fs::write(p, csv).map_err(|e| {
             std::io::Error::new(e.kind(), format!("cannot write {}: {e}", p.display()))
         })?;
     }

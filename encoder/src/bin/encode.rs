@@ -29,6 +29,7 @@ Examples:
   encode carphone_qcif.yuv -o carphone.fcdc               # size from the name, 30 fps
   encode clip.yuv --size 176x144 --fps 29.97 -o clip.fcdc
   encode talk.y4m --bitrate 600 --stats stats.json -o talk.fcdc
+  encode talk.y4m --parameters sent.csv -o talk.fcdc    # per-frame head pose and AUs
   encode talk.y4m --write-calibration talk.calib.json -o talk.fcdc   # keep the fit
   encode talk.y4m --calibration talk.calib.json -o talk.fcdc         # reuse it (no networks)
   encode carphone_qcif.yuv | decode > out.y4m                         # straight to video
@@ -75,6 +76,11 @@ struct Args {
     /// Writes the encoder's figures as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     stats: Option<PathBuf>,
+    /// Writes the analysed parameters of every frame (before quantisation) as CSV:
+    /// frame, 3 rotations (rad), 3 translations (pel), the AUs; `decode --parameters`
+    /// writes the decoded ones in the same columns.
+    #[arg(long, value_name = "FILE.csv")]
+    parameters: Option<PathBuf>,
 }
 
 fn main() {
@@ -187,6 +193,19 @@ fn run(args: &Args) -> Result<(), BoxError> {
     };
     out.write_all(&header_bytes)?;
 
+    let mut parameters = match &args.parameters {
+        Some(p) => {
+            let mut w = std::io::BufWriter::new(
+                std::fs::File::create(p)
+                    .map_err(|e| format!("cannot create {}: {e}", p.display()))?,
+            );
+            w.write_all(
+                facecodec_protocol::parameters_csv_header(&session.header().aus).as_bytes(),
+            )?;
+            Some(w)
+        }
+        None => None,
+    };
     let progress = std::io::stderr().is_terminal();
     let start = Instant::now();
     let mut frame = Some(first);
@@ -223,6 +242,11 @@ fn run(args: &Args) -> Result<(), BoxError> {
             out.flush()?;
         }
         bits += result.bytes.len() as u64 * 8;
+        if let Some(w) = parameters.as_mut() {
+            w.write_all(
+                facecodec_protocol::parameters_csv_row(index, &result.parameters).as_bytes(),
+            )?;
+        }
         if let Some(dir) = &args.overlay {
             write_overlay(dir, index, &f, &model, &calibration, &result.analysis.state)?;
         }
@@ -246,6 +270,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
     let (tail, mut stats) = session.finish()?;
     out.write_all(&tail)?;
     out.flush()?;
+    if let Some(mut w) = parameters {
+        w.flush()?;
+    }
     let elapsed = start.elapsed().as_secs_f64();
     stats.encode_fps = Some(stats.frames as f64 / elapsed.max(1e-9));
     if progress {

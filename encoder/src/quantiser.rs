@@ -1,0 +1,128 @@
+//! Quantiser steps from the calibrated face (the header's table, SPEC.md §5.1).
+//!
+//! A parameter error δ moves the face's pixels by J·δ, and adds about |∇I|²·|J·δ|² to
+//! the squared error of each pixel. With the same step *image motion* for every
+//! parameter, measured as the RMS over the face's area rather than at one vertex, each
+//! step costs about the same face-region MSE, and the rate controller's distortion
+//! (errors in steps, squared) becomes a proxy of the face MSE: bits go where PSNR gains.
+//! A jaw or brow unit moves a small part of the face and gets a coarser step than a
+//! head turn, which moves all of it.
+//!
+//! Measured against the fixed table of earlier streams (one step ≈ 0.03 pel at one
+//! vertex), at 300 bit/s: face PSNR +0.9 to +2.0 dB on the four test sequences, at
+//! 1000 bit/s +0.1 to +0.3 dB. Weighting the motion by the reference's gradients was
+//! tried and was no better overall (±0.5 dB by sequence): at these rates the errors are
+//! pixels, where a gradient (linear) model of the cost no longer holds.
+
+use crate::EncoderError;
+use candide::{Auv, Camera, FaceState, ImagePoint, Model, ShapedFace, VertexJacobian};
+use facecodec_protocol::QuantTable;
+
+/// RMS image motion of one base step (pels, at QCIF width; scaled with the frame): the
+/// fine end of the knob range, as in [`QuantTable::default_for`].
+pub const STEP_MOTION_QCIF_PELS: f64 = 0.02;
+
+struct FaceJacobians {
+    points: Vec<ImagePoint>,
+    jacobians: Vec<VertexJacobian>,
+}
+
+fn face_jacobians(
+    model: &Model,
+    camera: &Camera,
+    state: &FaceState,
+    units: &[Auv],
+) -> Result<FaceJacobians, EncoderError> {
+    let face = ShapedFace::new(model, &state.shape)?;
+    let points = face.project_state(camera, state)?;
+    let positions: Vec<usize> = units
+        .iter()
+        .map(|&u| {
+            model
+                .auv_position(u)
+                .ok_or(EncoderError::MissingUnit(u.name()))
+        })
+        .collect::<Result<_, _>>()?;
+    let jacobians = (0..points.len())
+        .map(|v| face.jacobian(camera, &state.pose, &state.animation, v, &positions))
+        .collect::<Result<_, _>>()?;
+    Ok(FaceJacobians { points, jacobians })
+}
+
+fn columns(j: &VertexJacobian) -> impl Iterator<Item = &glam::DVec2> {
+    j.pose.iter().chain(&j.units)
+}
+
+/// RMS image motion (pels per unit) of each coded parameter over the face's projected
+/// area: θh θv θr th tv tr, then `units`.
+pub fn face_motion_rms(
+    model: &Model,
+    camera: &Camera,
+    state: &FaceState,
+    units: &[Auv],
+) -> Result<Vec<f64>, EncoderError> {
+    let FaceJacobians { points, jacobians } = face_jacobians(model, camera, state, units)?;
+    let count = 6 + units.len();
+    let mut energy = vec![0.0; count];
+    let mut area_sum = 0.0;
+    for face in &model.faces {
+        let [a, b, c] = face.map(|v| v as usize);
+        let (Some(pa), Some(pb), Some(pc)) = (points.get(a), points.get(b), points.get(c)) else {
+            continue;
+        };
+        let area = 0.5
+            * (pb.position - pa.position)
+                .perp_dot(pc.position - pa.position)
+                .abs();
+        if !area.is_finite() {
+            continue;
+        }
+        area_sum += area;
+        for v in [a, b, c] {
+            for (e, column) in energy.iter_mut().zip(columns(&jacobians[v])) {
+                *e += area * column.length_squared() / 3.0;
+            }
+        }
+    }
+    Ok(energy
+        .iter()
+        .map(|e| (e / area_sum.max(1e-9)).sqrt())
+        .collect())
+}
+
+/// Adds `d` to coded parameter `k` (θh θv θr th tv tr, then `units`) of `state`.
+pub fn add_to_parameter(model: &Model, state: &mut FaceState, units: &[Auv], k: usize, d: f64) {
+    match k {
+        0..=2 => state.pose.rotation[k] += d,
+        3..=5 => state.pose.translation[k - 3] += d,
+        _ => {
+            if let Some(&u) = units.get(k - 6) {
+                let v = state.auv(model, u);
+                state.set_auv(model, u, v + d);
+            }
+        }
+    }
+}
+
+/// The table whose base step moves the face by [`STEP_MOTION_QCIF_PELS`] (scaled with
+/// the width) RMS over its area, for every parameter; a parameter that moves nothing
+/// visible gets the coarsest step the table allows.
+pub fn equal_motion_table(
+    model: &Model,
+    camera: &Camera,
+    state: &FaceState,
+    units: &[Auv],
+    width: u32,
+) -> Result<QuantTable, EncoderError> {
+    let target = STEP_MOTION_QCIF_PELS * width.max(1) as f64 / 176.0;
+    let motion = face_motion_rms(model, camera, state, units)?;
+    let mut table = QuantTable::default_for(width, units.len());
+    table.base_steps = motion
+        .iter()
+        .map(|&m| {
+            let step = if m > 1e-9 { target / m } else { 1.0 };
+            step.clamp(1e-6, 1.0) as f32
+        })
+        .collect();
+    Ok(table)
+}
