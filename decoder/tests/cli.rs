@@ -307,3 +307,51 @@ fn encode_pipe_decode() {
     );
     assert_eq!(frames, 30);
 }
+
+#[test]
+fn parameters_csv_holds_exactly_the_decoded_values() {
+    let d = temp_dir("parameters");
+    let csv_path = d.join("shown.csv");
+    let o = run(
+        &[
+            fixture("carphone_clip_qcif.fcdc").to_str().unwrap(),
+            "-o",
+            d.join("out.y4m").to_str().unwrap(),
+            "--parameters",
+            csv_path.to_str().unwrap(),
+        ],
+        &[],
+    );
+    assert_clean(&o, "decode --parameters");
+    let csv = std::fs::read_to_string(&csv_path).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(
+        &header[..7],
+        ["frame", "theta_h", "theta_v", "theta_r", "t_h", "t_v", "t_r"]
+    );
+    assert!(header.contains(&"jaw_drop"), "{header:?}");
+    let rows: Vec<Vec<f32>> = lines
+        .enumerate()
+        .map(|(k, line)| {
+            let fields: Vec<&str> = line.split(',').collect();
+            assert_eq!(fields.len(), header.len(), "row {k}");
+            assert_eq!(fields[0], k.to_string());
+            fields[1..]
+                .iter()
+                .map(|v| v.parse::<f32>().unwrap())
+                .collect()
+        })
+        .collect();
+    // The values round-trip exactly: their checksum is the recorded one.
+    let expected: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(fixture("carphone_clip_qcif.expected.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(rows.len() as u64, expected["frames"].as_u64().unwrap());
+    let checksum = facecodec_decoder::parameter_checksum(rows.iter().map(Vec::as_slice));
+    assert_eq!(
+        format!("{checksum:016x}"),
+        expected["parameter_checksum"].as_str().unwrap()
+    );
+}

@@ -367,3 +367,38 @@ fn frames_without_a_face_first_are_waited_for_and_kept() {
         stderr(&o)
     );
 }
+
+#[test]
+fn parameters_csv_has_a_row_per_frame_with_the_sent_values() {
+    let d = temp_dir("parameters");
+    let csv_path = d.join("sent.csv");
+    let o = run(
+        &[
+            fixture("carphone_clip_qcif.y4m").to_str().unwrap(),
+            "--calibration",
+            fixture("carphone_clip_qcif.calibration.json")
+                .to_str()
+                .unwrap(),
+            "-o",
+            d.join("clip.fcdc").to_str().unwrap(),
+            "--parameters",
+            csv_path.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(&csv_path).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 7 + 8, "{header:?}");
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 30);
+    for (k, row) in rows.iter().enumerate() {
+        assert_eq!(row[0], k as f64);
+        assert!(row.iter().all(|v| v.is_finite()));
+    }
+    // The head moves in the clip: the sent pose is not the same on every frame.
+    assert!(rows.iter().any(|r| (r[1] - rows[0][1]).abs() > 1e-3));
+}
