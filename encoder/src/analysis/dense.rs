@@ -354,16 +354,14 @@ impl DenseEstimator {
             let t = lv.template[s];
             let r = sample.value - (gain * t + offset);
             self.residuals.push(r.abs());
-            let (ra, rb, rc) = (
-                &rows[ia * 2 * n..],
-                &rows[ib * 2 * n..],
-                &rows[ic * 2 * n..],
+            motion_row(
+                rows,
+                n,
+                [ia, ib, ic],
+                [a, b, c],
+                [sample.gx, sample.gy],
+                jrow,
             );
-            for k in 0..n {
-                let dj = a * ra[k] + b * rb[k] + c * rc[k];
-                let di = a * ra[n + k] + b * rb[n + k] + c * rc[n + k];
-                jrow[k] = sample.gx * dj + sample.gy * di;
-            }
             jrow[n] = -t;
             jrow[n + 1] = -1.0;
             if !self.options.photometric {
@@ -459,16 +457,9 @@ impl DenseEstimator {
                 let ry = m[1] * texel.gx + m[3] * texel.gy;
                 let r = image.value[i] - (gain * texel.value + offset);
                 self.residuals.push(r.abs());
-                let (ra, rb, rc) = (
-                    &rows[ia * 2 * n..],
-                    &rows[ib * 2 * n..],
-                    &rows[ic * 2 * n..],
-                );
-                for k in 0..n {
-                    let dj = a * ra[k] + b * rb[k] + c * rc[k];
-                    let di = a * ra[n + k] + b * rb[n + k] + c * rc[n + k];
-                    jrow[k] = gain * (rx * dj + ry * di);
-                }
+                motion_row(rows, n, [ia, ib, ic], [a, b, c], [rx, ry], jrow);
+                // ∂(g·R)/∂p: the same rounding as g·(∇R·motion).
+                jrow[..n].iter_mut().for_each(|j| *j *= gain);
                 jrow[n] = -texel.value;
                 jrow[n + 1] = -1.0;
                 if !self.options.photometric {
@@ -478,6 +469,26 @@ impl DenseEstimator {
                 self.normal.add(jrow, r, huber_weight(r, threshold));
             }
         }
+    }
+}
+
+/// The geometric part of one Gauss-Newton row: the gradient `g` dotted with the image
+/// motion of a point at barycentric `weights` of the triangle `corners`, per parameter.
+#[inline]
+fn motion_row(
+    rows: &[f32],
+    n: usize,
+    corners: [usize; 3],
+    weights: [f32; 3],
+    g: [f32; 2],
+    jrow: &mut [f32],
+) {
+    let [ra, rb, rc] = corners.map(|v| &rows[v * 2 * n..(v + 1) * 2 * n]);
+    let [a, b, c] = weights;
+    for k in 0..n {
+        let dj = a * ra[k] + b * rb[k] + c * rc[k];
+        let di = a * ra[n + k] + b * rb[n + k] + c * rc[n + k];
+        jrow[k] = g[0] * dj + g[1] * di;
     }
 }
 
