@@ -10,29 +10,26 @@
 //!
 //! Measured against the fixed table of earlier streams (one step ≈ 0.03 pel at one
 //! vertex), at 300 bit/s: face PSNR +0.9 to +2.0 dB on the four test sequences, at
-//! 1000 bit/s +0.1 to +0.3 dB. Weighting the motion by the reference's gradients was
+//! 1000 bit/s +0.1 dB. Weighting the motion by the reference's gradients was
 //! tried and was no better overall (±0.5 dB by sequence): at these rates the errors are
 //! pixels, where a gradient (linear) model of the cost no longer holds.
 
 use crate::EncoderError;
-use candide::{Auv, Camera, FaceState, ImagePoint, Model, ShapedFace, VertexJacobian};
+use candide::{Auv, Camera, FaceState, Model, ShapedFace};
 use facecodec_protocol::QuantTable;
 
 /// RMS image motion of one base step (pels, at QCIF width; scaled with the frame): the
-/// fine end of the knob range, as in [`QuantTable::default_for`].
+/// fine end of the knob range.
 pub const STEP_MOTION_QCIF_PELS: f64 = 0.02;
 
-struct FaceJacobians {
-    points: Vec<ImagePoint>,
-    jacobians: Vec<VertexJacobian>,
-}
-
-fn face_jacobians(
+/// RMS image motion (pels per unit) of each coded parameter over the face's projected
+/// area: θh θv θr th tv tr, then `units`.
+pub fn face_motion_rms(
     model: &Model,
     camera: &Camera,
     state: &FaceState,
     units: &[Auv],
-) -> Result<FaceJacobians, EncoderError> {
+) -> Result<Vec<f64>, EncoderError> {
     let face = ShapedFace::new(model, &state.shape)?;
     let points = face.project_state(camera, state)?;
     let positions: Vec<usize> = units
@@ -43,27 +40,18 @@ fn face_jacobians(
                 .ok_or(EncoderError::MissingUnit(u.name()))
         })
         .collect::<Result<_, _>>()?;
-    let jacobians = (0..points.len())
-        .map(|v| face.jacobian(camera, &state.pose, &state.animation, v, &positions))
-        .collect::<Result<_, _>>()?;
-    Ok(FaceJacobians { points, jacobians })
-}
-
-fn columns(j: &VertexJacobian) -> impl Iterator<Item = &glam::DVec2> {
-    j.pose.iter().chain(&j.units)
-}
-
-/// RMS image motion (pels per unit) of each coded parameter over the face's projected
-/// area: θh θv θr th tv tr, then `units`.
-pub fn face_motion_rms(
-    model: &Model,
-    camera: &Camera,
-    state: &FaceState,
-    units: &[Auv],
-) -> Result<Vec<f64>, EncoderError> {
-    let FaceJacobians { points, jacobians } = face_jacobians(model, camera, state, units)?;
-    let count = 6 + units.len();
-    let mut energy = vec![0.0; count];
+    // Per vertex, the squared image motion of each parameter.
+    let squared = (0..points.len())
+        .map(|v| {
+            let j = face.jacobian(camera, &state.pose, &state.animation, v, &positions)?;
+            Ok(j.pose
+                .iter()
+                .chain(&j.units)
+                .map(|c| c.length_squared())
+                .collect())
+        })
+        .collect::<Result<Vec<Vec<f64>>, EncoderError>>()?;
+    let mut energy = vec![0.0; 6 + units.len()];
     let mut area_sum = 0.0;
     for face in &model.faces {
         let [a, b, c] = face.map(|v| v as usize);
@@ -79,8 +67,8 @@ pub fn face_motion_rms(
         }
         area_sum += area;
         for v in [a, b, c] {
-            for (e, column) in energy.iter_mut().zip(columns(&jacobians[v])) {
-                *e += area * column.length_squared() / 3.0;
+            for (e, m) in energy.iter_mut().zip(&squared[v]) {
+                *e += area * m / 3.0;
             }
         }
     }
@@ -88,20 +76,6 @@ pub fn face_motion_rms(
         .iter()
         .map(|e| (e / area_sum.max(1e-9)).sqrt())
         .collect())
-}
-
-/// Adds `d` to coded parameter `k` (θh θv θr th tv tr, then `units`) of `state`.
-pub fn add_to_parameter(model: &Model, state: &mut FaceState, units: &[Auv], k: usize, d: f64) {
-    match k {
-        0..=2 => state.pose.rotation[k] += d,
-        3..=5 => state.pose.translation[k - 3] += d,
-        _ => {
-            if let Some(&u) = units.get(k - 6) {
-                let v = state.auv(model, u);
-                state.set_auv(model, u, v + d);
-            }
-        }
-    }
 }
 
 /// The table whose base step moves the face by [`STEP_MOTION_QCIF_PELS`] (scaled with

@@ -1,8 +1,22 @@
 //! The header's quantiser steps: one step of every parameter costs about the same.
 
 use candide::synthetic::SyntheticConfig;
+use candide::FaceState;
 use candide::{Auv, Model, ShapedFace};
-use facecodec_encoder::quantiser::{add_to_parameter, equal_motion_table, STEP_MOTION_QCIF_PELS};
+use facecodec_encoder::quantiser::{equal_motion_table, STEP_MOTION_QCIF_PELS};
+
+/// Adds `d` to coded parameter `k` (θh θv θr th tv tr, then `units`) of `state`.
+fn add_to_parameter(model: &Model, state: &mut FaceState, units: &[Auv], k: usize, d: f64) {
+    match k {
+        0..=2 => state.pose.rotation[k] += d,
+        3..=5 => state.pose.translation[k - 3] += d,
+        _ => {
+            let u = units[k - 6];
+            let v = state.auv(model, u);
+            state.set_auv(model, u, v + d);
+        }
+    }
+}
 use facecodec_tests::synth::generate;
 
 #[test]
