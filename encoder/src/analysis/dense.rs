@@ -25,7 +25,10 @@
 
 use super::image::{GradientImage, Pyramid};
 use super::jacobian::{apply_step, ProjectedJacobians, VertexBasis};
-use super::{check_frame_size, loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
+use super::{
+    check_frame_size, conclude_frame, AnalysisSetup, FrameAnalysis, MotionEstimator,
+    DEFAULT_MIN_VISIBLE,
+};
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
@@ -67,7 +70,7 @@ impl Default for DenseOptions {
             huber_k: 1.345,
             unit_prior: 0.05,
             loss_residual: 30.0,
-            min_visible: 0.6,
+            min_visible: DEFAULT_MIN_VISIBLE,
             photometric: true,
             synthesis_levels: 1,
             min_unit_motion: 2.0,
@@ -167,12 +170,8 @@ impl DenseEstimator {
         for (l, image) in pyramid.levels.iter().enumerate() {
             let camera = setup.camera.scaled(1.0 / (1u32 << l) as f64);
             projection.compute(model, &basis, &camera, &setup.calibration, false);
-            let points: Vec<candide::ImagePoint> = projection
-                .positions
-                .iter()
-                .zip(&projection.depths)
-                .map(|(&position, &depth)| candide::ImagePoint { position, depth })
-                .collect();
+            let mut points = Vec::new();
+            projection.image_points_into(&mut points);
             let coverage = candide::coverage(&points, &model.faces, image.width, image.height);
             let covered = coverage.triangle.iter().filter(|&&t| t != u32::MAX).count();
             let stride = ((covered as f64 / options.max_samples.max(1) as f64)
@@ -385,14 +384,7 @@ impl DenseEstimator {
         let np = n + 2;
         let lv = &self.levels[level];
         let faces = &self.setup.model.faces;
-        self.points.clear();
-        self.points.extend(
-            self.projection
-                .positions
-                .iter()
-                .zip(&self.projection.depths)
-                .map(|(&position, &depth)| candide::ImagePoint { position, depth }),
-        );
+        self.projection.image_points_into(&mut self.points);
         candide::coverage_into(
             &self.points,
             faces,
@@ -538,28 +530,16 @@ impl MotionEstimator for DenseEstimator {
         }
         let index = self.frame_index;
         self.frame_index += 1;
-        self.projection.compute(
-            &self.setup.model,
+        Ok(conclude_frame(
+            &self.setup,
             &self.basis,
-            &self.setup.camera,
+            &mut self.projection,
             &self.state,
-            false,
-        );
-        let residual = sigma as f64;
-        let event = loss_event(
-            &self.projection,
-            &self.setup.model,
-            (frame.width(), frame.height()),
-            residual,
+            index,
+            sigma as f64,
             self.options.loss_residual,
             self.options.min_visible,
-        );
-        Ok(FrameAnalysis {
-            frame: index,
-            state: self.state.clone(),
-            residual,
-            event,
-        })
+        ))
     }
 
     fn reset(&mut self, state: FaceState) {

@@ -210,6 +210,19 @@ impl ProjectedJacobians {
     }
 }
 
+impl ProjectedJacobians {
+    /// The projected vertices as image points (position and depth), for rasterising.
+    pub fn image_points_into(&self, out: &mut Vec<candide::ImagePoint>) {
+        out.clear();
+        out.extend(
+            self.positions
+                .iter()
+                .zip(&self.depths)
+                .map(|(&position, &depth)| candide::ImagePoint { position, depth }),
+        );
+    }
+}
+
 /// Adds a parameter step to a state: pose (6) then the channels (clamped).
 pub fn apply_step(state: &mut FaceState, basis: &VertexBasis, step: &[f64]) {
     state.pose.rotation += DVec3::new(step[0], step[1], step[2]);

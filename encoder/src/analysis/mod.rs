@@ -195,24 +195,28 @@ pub fn visible_fraction(
     }
 }
 
-/// The tracking-loss decision both estimators share: the face left the frame (too few
-/// vertices inside it), or the residual is more than the model can explain.
-pub(crate) fn loss_event(
-    projection: &jacobian::ProjectedJacobians,
-    model: &Model,
-    size: (usize, usize),
+/// Below this fraction of its vertices inside the frame, the face has left it.
+pub const DEFAULT_MIN_VISIBLE: f64 = 0.6;
+
+/// The end of a frame's analysis, the same for both estimators: the final state
+/// projected at full resolution, and the tracking-loss decision (the face left the
+/// frame, or the residual is more than the model can explain).
+pub(crate) fn conclude_frame(
+    setup: &AnalysisSetup,
+    basis: &jacobian::VertexBasis,
+    projection: &mut jacobian::ProjectedJacobians,
+    state: &FaceState,
+    frame: usize,
     residual: f64,
     residual_limit: f64,
     min_visible: f64,
-) -> Option<TrackingEvent> {
-    let points: Vec<candide::ImagePoint> = projection
-        .positions
-        .iter()
-        .zip(&projection.depths)
-        .map(|(&position, &depth)| candide::ImagePoint { position, depth })
-        .collect();
-    let visible = visible_fraction(&points, &model.used_vertices, size.0, size.1);
-    if visible < min_visible {
+) -> FrameAnalysis {
+    projection.compute(&setup.model, basis, &setup.camera, state, false);
+    let mut points = Vec::new();
+    projection.image_points_into(&mut points);
+    let (width, height) = (setup.reference.width(), setup.reference.height());
+    let visible = visible_fraction(&points, &setup.model.used_vertices, width, height);
+    let event = if visible < min_visible {
         Some(TrackingEvent::FaceLeftFrame {
             visible_fraction: visible,
         })
@@ -223,6 +227,12 @@ pub(crate) fn loss_event(
         })
     } else {
         None
+    };
+    FrameAnalysis {
+        frame,
+        state: state.clone(),
+        residual,
+        event,
     }
 }
 

@@ -14,7 +14,10 @@
 
 use super::image::GradientImage;
 use super::jacobian::{ProjectedJacobians, VertexBasis};
-use super::{check_frame_size, loss_event, AnalysisSetup, FrameAnalysis, MotionEstimator};
+use super::{
+    check_frame_size, conclude_frame, AnalysisSetup, FrameAnalysis, MotionEstimator,
+    DEFAULT_MIN_VISIBLE,
+};
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Auv, FaceState, Frame};
@@ -35,6 +38,8 @@ pub struct PaperOptions {
     pub local_iterations: usize,
     /// Residual (grey levels, RMS over feature vertices) above which tracking is lost.
     pub loss_residual: f64,
+    /// Below this fraction of vertices inside the frame, the face has left it.
+    pub min_visible: f64,
 }
 
 impl Default for PaperOptions {
@@ -43,6 +48,7 @@ impl Default for PaperOptions {
             global_iterations: 3,
             local_iterations: 3,
             loss_residual: 40.0,
+            min_visible: DEFAULT_MIN_VISIBLE,
         }
     }
 }
@@ -224,28 +230,17 @@ impl MotionEstimator for PaperEstimator {
             residual = self.global_motion(&image, &before);
             self.local_motion(&image, &before);
         }
-        self.projection.compute(
-            &self.setup.model,
-            &self.basis,
-            &self.setup.camera,
-            &self.state,
-            false,
-        );
         self.previous = Some(image);
-        let event = loss_event(
-            &self.projection,
-            &self.setup.model,
-            (frame.width(), frame.height()),
+        Ok(conclude_frame(
+            &self.setup,
+            &self.basis,
+            &mut self.projection,
+            &self.state,
+            index,
             residual,
             self.options.loss_residual,
-            0.6,
-        );
-        Ok(FrameAnalysis {
-            frame: index,
-            state: self.state.clone(),
-            residual,
-            event,
-        })
+            self.options.min_visible,
+        ))
     }
 
     fn reset(&mut self, state: FaceState) {
