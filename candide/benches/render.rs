@@ -35,12 +35,7 @@ fn bench_render(c: &mut Criterion) {
         state.set_auv(&model, Auv::JawDrop, 0.5);
         state.set_auv(&model, Auv::BrowLowerer, 0.3);
         let face = ShapedFace::new(&model, &base.shape).unwrap();
-        let source: Vec<DVec2> = face
-            .project_state(&camera, &base)
-            .unwrap()
-            .iter()
-            .map(|p| p.position)
-            .collect();
+        let source: Vec<DVec2> = face.project_positions(&camera, &base).unwrap();
         let target = face.project_state(&camera, &state).unwrap();
         let reference = texture(w, h);
         let mut renderer = Renderer::new(&model, w, h, ChromaSiting::Center);

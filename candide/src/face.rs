@@ -118,6 +118,16 @@ impl<'m> ShapedFace<'m> {
         Ok(out)
     }
 
+    /// The image positions alone of the state's projection: a texture's coordinates
+    /// for the renderer.
+    pub fn project_positions(&self, camera: &Camera, state: &FaceState) -> Result<Vec<DVec2>> {
+        Ok(self
+            .project_state(camera, state)?
+            .iter()
+            .map(|p| p.position)
+            .collect())
+    }
+
     /// Analytic Jacobian of projected vertex `vertex` with respect to the pose, the scale
     /// and the animation units at list positions `units`.
     pub fn jacobian(

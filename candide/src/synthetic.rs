@@ -237,11 +237,7 @@ pub fn render_sequence(
     let ss = config.supersample.max(1);
     let big_camera = camera.scaled(ss as f64);
     let face = ShapedFace::new(model, &base.shape)?;
-    let source: Vec<DVec2> = face
-        .project_state(&big_camera, base)?
-        .iter()
-        .map(|p| p.position)
-        .collect();
+    let source: Vec<DVec2> = face.project_positions(&big_camera, base)?;
     let mut renderer = Renderer::new(model, canvas.width(), canvas.height(), ChromaSiting::Center);
     // The truth is the mesh alone: the skirt's warp of the surroundings is no model
     // parameter, so the generator leaves it out.

@@ -58,12 +58,7 @@ fn render(
     state: &FaceState,
 ) -> (Frame, Mask) {
     let face = ShapedFace::new(model, &base.shape).unwrap();
-    let source: Vec<DVec2> = face
-        .project_state(camera, base)
-        .unwrap()
-        .iter()
-        .map(|p| p.position)
-        .collect();
+    let source: Vec<DVec2> = face.project_positions(camera, base).unwrap();
     let target = face.project_state(camera, state).unwrap();
     let mut renderer = Renderer::new(
         model,
@@ -188,12 +183,7 @@ fn the_skirt_drags_the_surroundings_along() {
     let (model, camera, base) = setup(w, h);
     let reference = texture(w, h);
     let face = ShapedFace::new(&model, &base.shape).unwrap();
-    let source: Vec<DVec2> = face
-        .project_state(&camera, &base)
-        .unwrap()
-        .iter()
-        .map(|p| p.position)
-        .collect();
+    let source: Vec<DVec2> = face.project_positions(&camera, &base).unwrap();
     let mut moved = base.clone();
     moved.pose.translation.x += 6.0;
     let target = face.project_state(&camera, &moved).unwrap();

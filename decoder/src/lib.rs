@@ -261,11 +261,7 @@ impl Decoder {
         }
         let state = self.state_of(&self.base);
         let face = ShapedFace::new(&self.model, &self.shape)?;
-        self.source = face
-            .project_state(&self.camera, &state)?
-            .iter()
-            .map(|p| p.position)
-            .collect();
+        self.source = face.project_positions(&self.camera, &state)?;
         self.texture = Some(frame);
         Ok(())
     }
@@ -425,11 +421,7 @@ impl Decoder {
             }
             let grey = Frame::filled(w, hh, 128, 128, 128);
             let base = self.state_of(&self.base);
-            self.source = face
-                .project_state(&self.camera, &base)?
-                .iter()
-                .map(|p| p.position)
-                .collect();
+            self.source = face.project_positions(&self.camera, &base)?;
             self.texture = Some(grey);
         }
         let (Some(texture), Some(renderer)) = (&self.texture, &mut self.renderer) else {

@@ -165,11 +165,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     // Re-synthesis: texture = frame 0, the estimated parameters, against the input.
     let face = ShapedFace::new(&model, &calibration.shape)?;
-    let source: Vec<DVec2> = face
-        .project_state(&camera, &calibration)?
-        .iter()
-        .map(|p| p.position)
-        .collect();
+    let source: Vec<DVec2> = face.project_positions(&camera, &calibration)?;
     let mut renderer = Renderer::new(&model, info.width, info.height, info.siting);
     let mut out = reference.clone();
     let mut mask = Mask::new(info.width, info.height);

@@ -41,11 +41,8 @@ fn true_iod(points: &[DVec2]) -> f64 {
 fn truth_error(model: &Model, calibration: &Calibration, truth: &FaceState) -> (f64, f64) {
     let project = |s: &FaceState| -> Vec<DVec2> {
         let face = ShapedFace::new(model, &s.shape).unwrap_or_else(|e| panic!("{e}"));
-        face.project_state(&calibration.camera, s)
+        face.project_positions(&calibration.camera, s)
             .unwrap_or_else(|e| panic!("{e}"))
-            .iter()
-            .map(|p| p.position)
-            .collect()
     };
     let fitted = project(&calibration.state);
     let real = project(truth);
