@@ -66,19 +66,11 @@ fn run(
     }
     rc.finish(&mut enc)?;
     let mut dec = ParameterDecoder::new(header, model)?;
-    let mut out = Vec::new();
-    for p in enc.take_packets() {
-        for e in dec.push_packet(&p) {
-            if let DecoderEvent::Frame { values, .. } = e {
-                out.push(values);
-            }
-        }
-    }
-    for e in dec.finish() {
-        if let DecoderEvent::Frame { values, .. } = e {
-            out.push(values);
-        }
-    }
+    let out: Vec<Vec<f32>> = dec
+        .push_all(&enc.take_packets())
+        .iter()
+        .filter_map(|e| e.frame_values().map(<[f32]>::to_vec))
+        .collect();
     assert_eq!(out.len(), traj.len());
     let p = header.parameter_count();
     let rms: Vec<f64> = (0..p)

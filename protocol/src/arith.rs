@@ -68,6 +68,16 @@ impl BitModel {
 /// Cost in bits of a raw (p = ½) bit.
 pub const RAW_BIT_COST: f64 = 1.0;
 
+/// The last value of the 0-interval in [low, high] for P(0) = p0 / 2^16 (p0 clamped to
+/// 32 ..= 2^16 − 32): one function, so that encoder and decoder split alike. The interval
+/// is > 2^30 after renormalisation, so both sub-intervals are non-empty.
+#[inline]
+fn split_point(low: u32, high: u32, p0: u32) -> u32 {
+    let p0 = p0.clamp(32, (1 << PROB_BITS) - 32);
+    let range = (high - low) as u64 + 1;
+    low + ((range * p0 as u64) >> PROB_BITS) as u32 - 1
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct Encoder {
     low: u32,
@@ -108,11 +118,7 @@ impl Encoder {
 
     /// Codes `bit` with P(0) = p0 / 2^16.
     pub fn encode_p(&mut self, bit: bool, p0: u32) {
-        let p0 = p0.clamp(32, (1 << PROB_BITS) - 32);
-        let range = (self.high - self.low) as u64 + 1;
-        // The interval is > 2^30 after renormalisation and 32 ≤ p0 ≤ 2^16 − 32, so both
-        // sub-intervals are non-empty.
-        let split = self.low + ((range * p0 as u64) >> PROB_BITS) as u32 - 1;
+        let split = split_point(self.low, self.high, p0);
         if bit {
             self.low = split + 1;
         } else {
@@ -213,9 +219,7 @@ impl<'a> Decoder<'a> {
     }
 
     pub fn decode_p(&mut self, p0: u32) -> bool {
-        let p0 = p0.clamp(32, (1 << PROB_BITS) - 32);
-        let range = (self.high - self.low) as u64 + 1;
-        let split = self.low + ((range * p0 as u64) >> PROB_BITS) as u32 - 1;
+        let split = split_point(self.low, self.high, p0);
         let bit = self.value > split;
         if bit {
             self.low = split + 1;

@@ -816,6 +816,16 @@ pub enum DecoderEvent {
     Ended { frame_count: u64 },
 }
 
+impl DecoderEvent {
+    /// The values of a Frame event.
+    pub fn frame_values(&self) -> Option<&[f32]> {
+        match self {
+            DecoderEvent::Frame { values, .. } => Some(values),
+            _ => None,
+        }
+    }
+}
+
 /// Sans-IO parameter decoder: packets in, per-frame parameter vectors and events out.
 #[derive(Debug, Clone)]
 pub struct ParameterDecoder {
@@ -935,6 +945,19 @@ impl ParameterDecoder {
         for s in std::mem::take(&mut self.skipped) {
             self.emit(out, s, held.clone(), FrameOrigin::Held);
         }
+    }
+
+    /// A whole stored stream: every packet, then the end of input ([`Self::finish`]).
+    pub fn push_all<'p>(
+        &mut self,
+        packets: impl IntoIterator<Item = &'p Packet>,
+    ) -> Vec<DecoderEvent> {
+        let mut events: Vec<DecoderEvent> = packets
+            .into_iter()
+            .flat_map(|p| self.push_packet(p))
+            .collect();
+        events.extend(self.finish());
+        events
     }
 
     /// Decodes one packet; non-parameter packets other than Recalibration and End are

@@ -27,9 +27,7 @@ fn frames_of(events: &[DecoderEvent]) -> Vec<(u64, Vec<f32>, FrameOrigin)> {
 
 fn decode_all(h: &Header, packets: &[Packet]) -> Vec<DecoderEvent> {
     let mut dec = ParameterDecoder::new(h, &Model::candide3()).unwrap();
-    let mut ev: Vec<DecoderEvent> = packets.iter().flat_map(|p| dec.push_packet(p)).collect();
-    ev.extend(dec.finish());
-    ev
+    dec.push_all(packets)
 }
 
 #[test]

@@ -61,19 +61,11 @@ fn run(traj: &[Vec<f32>], target: f64) -> Outcome {
 
     let mut dec = ParameterDecoder::new(&h, &model).unwrap();
     let recon = enc.take_reconstructed();
-    let mut out = Vec::new();
-    for p in log {
-        for e in dec.push_packet(&p) {
-            if let DecoderEvent::Frame { values, .. } = e {
-                out.push(values);
-            }
-        }
-    }
-    for e in dec.finish() {
-        if let DecoderEvent::Frame { values, .. } = e {
-            out.push(values);
-        }
-    }
+    let out: Vec<Vec<f32>> = dec
+        .push_all(&log)
+        .iter()
+        .filter_map(|e| e.frame_values().map(<[f32]>::to_vec))
+        .collect();
     assert_eq!(out.len(), traj.len());
     for ((_, r), o) in recon.iter().zip(&out) {
         assert_eq!(r, o);

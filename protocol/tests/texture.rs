@@ -6,14 +6,7 @@ use candide::{Frame, Plane};
 use facecodec_protocol::*;
 
 fn psnr(a: &Plane, b: &Plane) -> f64 {
-    let mse: f64 = a
-        .data
-        .iter()
-        .zip(&b.data)
-        .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
-        .sum::<f64>()
-        / a.data.len() as f64;
-    10.0 * (255.0f64 * 255.0 / mse.max(1e-9)).log10()
+    candide::quality::psnr(&a.data, &b.data)
 }
 
 /// A smooth synthetic frame (gradients and a disc) of odd size.
