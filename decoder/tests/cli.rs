@@ -2,50 +2,24 @@
 //! (unknown formats, truncation at many offsets, bit flips, another model): always a
 //! clean error or concealment, never a panic.
 
-use std::io::Write;
+use facecodec_tests::cli::stderr;
+use facecodec_tests::fixture;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 const DECODE: &str = env!("CARGO_BIN_EXE_decode");
 const QCIF_FRAME: usize = 176 * 144 * 3 / 2;
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../tests/fixtures")
-        .join(name)
-}
-
 fn stream() -> Vec<u8> {
     std::fs::read(fixture("carphone_clip_qcif.fcdc")).unwrap()
 }
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("facecodec-dcli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    facecodec_tests::cli::temp_dir("dcli", name)
 }
 
 fn run(args: &[&str], stdin: &[u8]) -> Output {
-    let mut child = Command::new(DECODE)
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = child.stdin.take().unwrap();
-    let data = stdin.to_vec();
-    let writer = std::thread::spawn(move || {
-        let _ = input.write_all(&data);
-    });
-    let out = child.wait_with_output().unwrap();
-    writer.join().unwrap();
-    out
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    facecodec_tests::cli::run(DECODE, args, stdin)
 }
 
 /// Exit 0 or 1 (never a panic's 101 or a signal), every stderr line prefixed `decode:`.

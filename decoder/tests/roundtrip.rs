@@ -103,7 +103,7 @@ fn recalibration_switches_texture_and_geometry() {
     let mut calibrator = MeshCalibrator::new(
         model.clone(),
         CalibratorOptions {
-            format: FrameFormat::new(format.pixel_aspect_f64(), format.siting),
+            format: format.frame_format(),
             ..CalibratorOptions::default()
         },
     )

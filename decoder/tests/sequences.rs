@@ -28,7 +28,7 @@ fn carphone_at_300_and_2000_bit_per_second() {
     let mut calibrator = MeshCalibrator::new(
         model.clone(),
         CalibratorOptions {
-            format: FrameFormat::new(format.pixel_aspect_f64(), format.siting),
+            format: format.frame_format(),
             ..CalibratorOptions::default()
         },
     )

@@ -41,6 +41,11 @@ impl VideoFormat {
     pub fn frame_bytes(&self) -> usize {
         Frame::byte_len(self.width, self.height)
     }
+
+    /// What the face networks need to know of the pixels: aspect and chroma siting.
+    pub fn frame_format(&self) -> facecodec_facemesh::FrameFormat {
+        facecodec_facemesh::FrameFormat::new(self.pixel_aspect_f64(), self.siting)
+    }
 }
 
 /// Frame-source errors are the crate's one error type.

@@ -1,45 +1,19 @@
 //! The `encode` command, run as a user would: its errors and its outputs.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use facecodec_tests::cli::stderr;
+use facecodec_tests::fixture;
+use std::path::PathBuf;
+use std::process::Output;
 
 const ENCODE: &str = env!("CARGO_BIN_EXE_encode");
 const QCIF_FRAME: usize = 176 * 144 * 3 / 2;
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../tests/fixtures")
-        .join(name)
-}
-
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("facecodec-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    facecodec_tests::cli::temp_dir("cli", name)
 }
 
 fn run(args: &[&str], stdin: Option<&[u8]>) -> Output {
-    let mut child = Command::new(ENCODE)
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = child.stdin.take().unwrap();
-    let data = stdin.unwrap_or_default().to_vec();
-    let writer = std::thread::spawn(move || {
-        let _ = input.write_all(&data);
-    });
-    let out = child.wait_with_output().unwrap();
-    writer.join().unwrap();
-    out
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    facecodec_tests::cli::run(ENCODE, args, stdin.unwrap_or_default())
 }
 
 /// A user error: exit status 1 and exactly one line on stderr, prefixed `encode:`.

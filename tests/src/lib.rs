@@ -1,7 +1,8 @@
 //! Shared helpers of facecodec's end-to-end tests and tools: the synthetic-sequence
 //! set-up on the committed portrait, y4m files, mesh overlays and contact sheets,
-//! and the location of `../shared`.
+//! running the CLIs, and the locations of the fixtures and `../shared`.
 
+pub mod cli;
 pub mod draw;
 pub mod synth;
 pub mod video;
@@ -23,6 +24,11 @@ pub fn shared_dir() -> PathBuf {
 pub fn workspace_root() -> PathBuf {
     let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     manifest.parent().map(PathBuf::from).unwrap_or(manifest)
+}
+
+/// A committed test fixture (`tests/fixtures/NAME`).
+pub fn fixture(name: &str) -> PathBuf {
+    workspace_root().join("tests").join("fixtures").join(name)
 }
 
 /// A recorded sequence in `shared/data/sequences`, if that folder is present.

@@ -7,14 +7,8 @@ use facecodec_encoder::calibration::Calibration;
 use facecodec_encoder::pipeline::{EncodeSession, EncodeSettings, EncodeStats, SessionSetup};
 use facecodec_encoder::source::{FrameSource, RawOptions};
 use facecodec_protocol::StreamDecoder;
-use std::path::PathBuf;
 
-pub fn fixture(name: &str) -> PathBuf {
-    facecodec_tests::workspace_root()
-        .join("tests")
-        .join("fixtures")
-        .join(name)
-}
+pub use facecodec_tests::fixture;
 
 pub const CLIP: &str = "carphone_clip_qcif.y4m";
 pub const CLIP_CALIBRATION: &str = "carphone_clip_qcif.calibration.json";
@@ -85,53 +79,53 @@ pub fn decode_bytes(bytes: &[u8], chunk: usize) -> Decoded {
     let mut stream = StreamDecoder::new(&model);
     let mut decoder = Decoder::new(model);
     let mut d = Decoded::default();
-    let take = |outs: Vec<Output>, d: &mut Decoded| {
-        for o in outs {
-            match o {
-                Output::Header(_) => d.header = true,
-                Output::Frame(f) => {
-                    d.indices.push(f.index);
-                    d.values.push(f.values);
-                    d.origins.push(f.origin);
-                    d.frames.push(f.frame);
-                }
-                Output::Notice(n) => d.notices.push(n),
-            }
-        }
-    };
     for c in bytes.chunks(chunk.max(1)) {
-        match stream.feed(c) {
-            Ok(events) => {
-                for e in events {
-                    match decoder.push(e) {
-                        Ok(o) => take(o, &mut d),
-                        Err(e) => {
-                            d.fatal = Some(e.to_string());
-                            return d;
-                        }
-                    }
-                }
-            }
-            Err(e) => {
-                d.fatal = Some(e.to_string());
-                return d;
-            }
+        let pushed = match stream.feed(c) {
+            Ok(events) => push(&mut decoder, events, &mut d),
+            Err(e) => Err(e.to_string()),
+        };
+        if let Err(e) = pushed {
+            d.fatal = Some(e);
+            return d;
         }
     }
     match stream.finish() {
         Ok(events) => {
-            for e in events {
-                match decoder.push(e) {
-                    Ok(o) => take(o, &mut d),
-                    Err(e) => {
-                        d.fatal = Some(e.to_string());
-                        return d;
-                    }
-                }
+            if let Err(e) = push(&mut decoder, events, &mut d) {
+                d.fatal = Some(e);
+                return d;
             }
         }
+        // A stream cut inside a packet: what was decoded still counts.
         Err(e) => d.fatal = Some(e.to_string()),
     }
     take(decoder.finish(), &mut d);
     d
+}
+
+/// Stream events through the decoder; the first fatal error stops it.
+fn push(
+    decoder: &mut Decoder,
+    events: Vec<facecodec_protocol::StreamEvent>,
+    d: &mut Decoded,
+) -> Result<(), String> {
+    for e in events {
+        take(decoder.push(e).map_err(|e| e.to_string())?, d);
+    }
+    Ok(())
+}
+
+fn take(outs: Vec<Output>, d: &mut Decoded) {
+    for o in outs {
+        match o {
+            Output::Header(_) => d.header = true,
+            Output::Frame(f) => {
+                d.indices.push(f.index);
+                d.values.push(f.values);
+                d.origins.push(f.origin);
+                d.frames.push(f.frame);
+            }
+            Output::Notice(n) => d.notices.push(n),
+        }
+    }
 }

@@ -5,7 +5,6 @@ use clap::Parser;
 use facecodec_encoder::calibration::{Calibration, Calibrator, CalibratorOptions, MeshCalibrator};
 use facecodec_encoder::pipeline::{same_camera, EncodeSession, EncodeSettings, SessionSetup};
 use facecodec_encoder::source::{parse_rate, parse_size, FrameSource, RawOptions};
-use facecodec_facemesh::FrameFormat;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -306,7 +305,7 @@ fn calibrator(
     Ok(MeshCalibrator::new(
         model.clone(),
         CalibratorOptions {
-            format: FrameFormat::new(format.pixel_aspect_f64(), format.siting),
+            format: format.frame_format(),
             ..CalibratorOptions::default()
         },
     )?)
