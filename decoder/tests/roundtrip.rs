@@ -86,9 +86,7 @@ fn decoded_frames_follow_the_face_better_than_the_reference_frame() {
 #[test]
 fn recalibration_switches_texture_and_geometry() {
     use facecodec_decoder::Notice;
-    use facecodec_encoder::calibration::{
-        Calibration, Calibrator, CalibratorOptions, MeshCalibrator,
-    };
+    use facecodec_encoder::calibration::{Calibration, Calibrator, MeshCalibrator};
     use facecodec_encoder::pipeline::{EncodeSession, EncodeSettings, SessionSetup};
     let model = Model::candide3();
     let frames = clip_frames();
@@ -100,14 +98,7 @@ fn recalibration_switches_texture_and_geometry() {
         pixel_aspect: (128, 117),
         siting: candide::ChromaSiting::Left,
     };
-    let mut calibrator = MeshCalibrator::new(
-        model.clone(),
-        CalibratorOptions {
-            format: format.frame_format(),
-            ..CalibratorOptions::default()
-        },
-    )
-    .unwrap();
+    let mut calibrator = MeshCalibrator::for_video(model.clone(), &format).unwrap();
     let at15 = calibrator.calibrate(&frames[15]).unwrap().unwrap();
     assert!(facecodec_encoder::pipeline::same_camera(
         &at15.camera,

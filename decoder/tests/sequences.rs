@@ -6,7 +6,7 @@ mod common;
 use candide::Model;
 use common::decode_bytes;
 use facecodec_decoder::metrics::QualityMeter;
-use facecodec_encoder::calibration::{Calibrator, CalibratorOptions, MeshCalibrator};
+use facecodec_encoder::calibration::{Calibrator, MeshCalibrator};
 use facecodec_encoder::pipeline::{EncodeSession, EncodeSettings, SessionSetup};
 use facecodec_encoder::source::{FrameSource, RawOptions};
 use facecodec_facemesh::FrameFormat;
@@ -25,14 +25,7 @@ fn carphone_at_300_and_2000_bit_per_second() {
     let source = FrameSource::open(&path, RawOptions::default()).unwrap();
     let format = source.format();
     let model = Model::candide3();
-    let mut calibrator = MeshCalibrator::new(
-        model.clone(),
-        CalibratorOptions {
-            format: format.frame_format(),
-            ..CalibratorOptions::default()
-        },
-    )
-    .unwrap();
+    let mut calibrator = MeshCalibrator::for_video(model.clone(), &format).unwrap();
     let cal = calibrator.calibrate(&frames[0]).unwrap().unwrap();
     let mut face = Vec::new();
     for rate in [300.0, 2000.0] {

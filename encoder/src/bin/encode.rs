@@ -2,7 +2,7 @@
 
 use candide::{Frame, Model};
 use clap::Parser;
-use facecodec_encoder::calibration::{Calibration, Calibrator, CalibratorOptions, MeshCalibrator};
+use facecodec_encoder::calibration::{Calibration, Calibrator, MeshCalibrator};
 use facecodec_encoder::pipeline::{same_camera, EncodeSession, EncodeSettings, SessionSetup};
 use facecodec_encoder::source::{parse_rate, parse_size, FrameSource, RawOptions};
 use std::io::{IsTerminal, Write};
@@ -135,7 +135,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
             c
         }
         None => {
-            let mut cal = calibrator(&model, &format)?;
+            let mut cal = MeshCalibrator::for_video(model.clone(), &format)?;
             loop {
                 if let Some(c) = cal.calibrate(&first)? {
                     if waited > 0 {
@@ -219,7 +219,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
     while let Some(f) = frame {
         if lost && index >= last_recalibration + min_gap {
             if recalibrator.is_none() {
-                recalibrator = Some(calibrator(&model, &format)?);
+                recalibrator = Some(MeshCalibrator::for_video(model.clone(), &format)?);
             }
             if let Some(cal) = recalibrator.as_mut() {
                 cal.reset();
@@ -295,20 +295,6 @@ fn run(args: &Args) -> Result<(), BoxError> {
             .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
     }
     Ok(())
-}
-
-/// The automatic calibrator (face mesh networks + landmark fit) for this format.
-fn calibrator(
-    model: &Model,
-    format: &facecodec_encoder::source::VideoFormat,
-) -> Result<MeshCalibrator, BoxError> {
-    Ok(MeshCalibrator::new(
-        model.clone(),
-        CalibratorOptions {
-            format: format.frame_format(),
-            ..CalibratorOptions::default()
-        },
-    )?)
 }
 
 /// The tracked mesh in green on the input's luma (grey), one PNG per frame.

@@ -169,6 +169,17 @@ pub struct MeshCalibrator {
 
 impl MeshCalibrator {
     /// Loads the networks (a fraction of a second) for `model`.
+    /// The default calibrator for video of `format` (its pixel aspect and chroma siting).
+    pub fn for_video(model: Model, format: &crate::source::VideoFormat) -> Result<MeshCalibrator> {
+        MeshCalibrator::new(
+            model,
+            CalibratorOptions {
+                format: format.frame_format(),
+                ..CalibratorOptions::default()
+            },
+        )
+    }
+
     pub fn new(model: Model, options: CalibratorOptions) -> Result<MeshCalibrator> {
         let tracker = FaceTracker::new(TrackerOptions {
             format: options.format,
