@@ -290,8 +290,9 @@ impl DenseEstimator {
             h[p * np + p] *= 1.0 + 1e-4;
             h[p * np + p] += 1e-9;
         }
-        // A unit that moves its vertices by less than a pixel at a coarse level is not
-        // seen there (the eyelids at QCIF/4): it keeps its value until a finer level.
+        // A unit that moves its vertices by less than `min_unit_motion` pixels per unit at
+        // a coarse level is not seen there (the eyelids at QCIF/2): it keeps its value
+        // until a finer level.
         if level > 0 {
             for k in 0..self.basis.channels.len() {
                 if self.channel_motion(6 + k) < self.options.min_unit_motion {
