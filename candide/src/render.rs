@@ -327,10 +327,10 @@ pub fn scan_triangle(
     if area.abs() < 1e-6 || !area.is_finite() || width == 0 || height == 0 {
         return;
     }
-    let min_x = a.0.min(b.0).min(c.0).ceil().max(0.0);
-    let max_x = a.0.max(b.0).max(c.0).floor().min(width as f32 - 1.0);
-    let min_y = a.1.min(b.1).min(c.1).ceil().max(0.0);
-    let max_y = a.1.max(b.1).max(c.1).floor().min(height as f32 - 1.0);
+    let min_x = ceil_fast(a.0.min(b.0).min(c.0)).max(0.0);
+    let max_x = floor_fast(a.0.max(b.0).max(c.0)).min(width as f32 - 1.0);
+    let min_y = ceil_fast(a.1.min(b.1).min(c.1)).max(0.0);
+    let max_y = floor_fast(a.1.max(b.1).max(c.1)).min(height as f32 - 1.0);
     if !(min_x <= max_x && min_y <= max_y) {
         return;
     }
@@ -441,6 +441,30 @@ pub fn coverage_into(
                 out.gamma[i] = gamma;
             }
         });
+    }
+}
+
+/// `x.floor()` without the libm call that the baseline x86-64 target makes of it (no
+/// SSE4.1): 4 % of the analysis time. Exact up to ±2³¹; beyond it saturates, which the
+/// clamps to the image that follow absorb.
+#[inline]
+fn floor_fast(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// `x.ceil()`, as [`floor_fast`].
+#[inline]
+fn ceil_fast(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t < x {
+        t + 1.0
+    } else {
+        t
     }
 }
 

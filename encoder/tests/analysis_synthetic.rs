@@ -2,8 +2,9 @@
 
 use candide::synthetic::SyntheticConfig;
 use candide::{Auv, Frame, Model};
+use facecodec_encoder::analysis::dense::{DenseEstimator, DenseOptions};
 use facecodec_encoder::analysis::{
-    estimator, AnalysisSetup, EstimatorKind, FrameAnalysis, TrackingEvent,
+    estimator, AnalysisSetup, EstimatorKind, FrameAnalysis, MotionEstimator, TrackingEvent,
 };
 use facecodec_tests::synth::{generate, SyntheticSequence};
 
@@ -14,20 +15,23 @@ fn sequence(model: &Model) -> SyntheticSequence {
     generate(model, 176, 144, &config).expect("synthetic sequence")
 }
 
+fn setup(model: &Model, seq: &SyntheticSequence, units: &[Auv]) -> AnalysisSetup {
+    AnalysisSetup {
+        model: model.clone(),
+        camera: seq.truth.camera,
+        reference: seq.frames[0].clone(),
+        calibration: seq.truth.base.clone(),
+        units: units.to_vec(),
+    }
+}
+
 fn run(
     kind: EstimatorKind,
     model: &Model,
     seq: &SyntheticSequence,
     units: &[Auv],
 ) -> Vec<FrameAnalysis> {
-    let setup = AnalysisSetup {
-        model: model.clone(),
-        camera: seq.truth.camera,
-        reference: seq.frames[0].clone(),
-        calibration: seq.truth.base.clone(),
-        units: units.to_vec(),
-    };
-    let mut est = estimator(kind, setup).unwrap();
+    let mut est = estimator(kind, setup(model, seq, units)).unwrap();
     seq.frames.iter().map(|f| est.analyse(f).unwrap()).collect()
 }
 
@@ -39,7 +43,16 @@ fn mean_error(values: impl Iterator<Item = (f64, f64)>) -> f64 {
 /// Mean rotation error (degrees, over the 3 axes) and the mean error of each AU,
 /// each printed beside the "no motion, neutral face" answer.
 fn dense_errors(model: &Model, seq: &SyntheticSequence) -> (f64, Vec<(Auv, f64)>) {
-    let results = run(EstimatorKind::Dense, model, seq, &Auv::TRACKED);
+    dense_errors_with(model, seq, DenseOptions::default())
+}
+
+fn dense_errors_with(
+    model: &Model,
+    seq: &SyntheticSequence,
+    options: DenseOptions,
+) -> (f64, Vec<(Auv, f64)>) {
+    let mut est = DenseEstimator::new(setup(model, seq, &Auv::TRACKED), options).unwrap();
+    let results: Vec<FrameAnalysis> = seq.frames.iter().map(|f| est.analyse(f).unwrap()).collect();
     assert!(
         results.iter().all(|r| r.event.is_none()),
         "no tracking loss on a clean sequence"
@@ -99,11 +112,9 @@ fn assert_targets(rotation: f64, units: &[(Auv, f64)], skip: &[Auv]) {
 fn dense_estimator_meets_the_targets_on_synthetic_truth() {
     let model = Model::candide3();
     let (rotation, units) = dense_errors(&model, &sequence(&model));
-    // At QCIF the eyelid pair moves the lid by under 2 pixels, and the generator's 4x
-    // anti-aliasing differs from the renderer's bilinear warp by about that much
-    // (mean error 0.09 / 0.05 here; 0.008 / 0.025 with supersample 1 and 0.025 / 0.018
-    // at CIF, both asserted below).
-    assert_targets(rotation, &units, &[Auv::EyesClosed, Auv::UpperLidRaiser]);
+    // Every AU, the eyelid pair included: at QCIF it moves the lid by about 3 pixels per
+    // unit, which the anti-aliased eye boxes of the dense estimator resolve.
+    assert_targets(rotation, &units, &[]);
 }
 
 #[test]
@@ -118,14 +129,19 @@ fn dense_estimator_meets_every_au_target_at_cif() {
 #[test]
 fn dense_estimator_is_exact_when_the_generator_renders_like_the_decoder() {
     // Without anti-aliasing the generator draws exactly the model the analysis
-    // inverts, so what is left is the estimator's own error.
+    // inverts, so what is left is the estimator's own error. Its camera point-samples,
+    // so the estimator's model of an area-integrating camera is turned off to match.
     let model = Model::candide3();
     let config = SyntheticConfig {
         supersample: 1,
         ..SyntheticConfig::default()
     };
     let seq = generate(&model, 176, 144, &config).expect("synthetic sequence");
-    let (rotation, units) = dense_errors(&model, &seq);
+    let options = DenseOptions {
+        area_sampling: false,
+        ..DenseOptions::default()
+    };
+    let (rotation, units) = dense_errors_with(&model, &seq, options);
     assert!(rotation < 0.03, "mean rotation error {rotation:.4}°");
     assert_targets(rotation, &units, &[]);
 }

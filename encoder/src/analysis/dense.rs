@@ -22,6 +22,13 @@
 //! measured on the synthetic sequence, it held the eyelid pair near zero (mean error
 //! 0.12-0.19) and it left 0.14° rotation error at CIF, the render cost 0.02-0.03 and
 //! 0.02°.
+//!
+//! Units that move less than `fine_unit_motion` pixels per unit there (the eyelids at
+//! QCIF, ~3 px) are compared in small boxes around their vertices, every pixel the mean
+//! of 2×2 sub-samples of the reference with its camera blur undone ([`sharpen`]): a
+//! camera pixel integrates its area, and frame 0 is already so blurred. With only one
+//! of the two (sub-samples or sharpening) the eyelids kept 0.04-0.08 mean error at
+//! QCIF, with both 0.014-0.016.
 
 use super::image::{GradientImage, Pyramid};
 use super::jacobian::{apply_step, ProjectedJacobians, VertexBasis};
@@ -32,6 +39,7 @@ use super::{
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
+use glam::DVec3;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DenseOptions {
@@ -58,6 +66,17 @@ pub struct DenseOptions {
     pub synthesis_levels: usize,
     /// Below this image motion per unit (pixels) an AU is held at a coarse level.
     pub min_unit_motion: f32,
+    /// Units that move their vertices by less than this many pixels per unit on the
+    /// finest level (the eyelids at QCIF) are compared in an anti-aliased synthesis.
+    pub fine_unit_motion: f32,
+    /// Sub-samples per axis of that anti-aliased synthesis.
+    pub fine_supersample: usize,
+    /// The source's pixels integrate their area (every real camera): the finest level
+    /// looks the reference up by Catmull-Rom and compares the fine units in anti-aliased
+    /// boxes of a sharpened reference. Off, for point-sampled sources (the synthetic
+    /// generator with `--supersample 1`): bilinear look-ups and no boxes, which fit
+    /// those better (measured: eyelids 0.008 / 0.025 mean error against 0.024 / 0.057).
+    pub area_sampling: bool,
 }
 
 impl Default for DenseOptions {
@@ -74,6 +93,9 @@ impl Default for DenseOptions {
             photometric: true,
             synthesis_levels: 1,
             min_unit_motion: 2.0,
+            fine_unit_motion: 4.0,
+            fine_supersample: 2,
+            area_sampling: true,
         }
     }
 }
@@ -90,6 +112,8 @@ struct Level {
     stride: usize,
     /// The reference image of this level and the model's projection on it.
     reference: GradientImage,
+    /// The reference with the camera's pixel blur undone (see [`sharpen`]).
+    sharpened: GradientImage,
     reference_positions: Vec<[f32; 2]>,
 }
 
@@ -106,43 +130,90 @@ pub struct DenseEstimator {
     corners: Vec<[f32; 2]>,
     residuals: Vec<f32>,
     points: Vec<candide::ImagePoint>,
+    /// `points` on the finest level's sample grid.
+    grid_points: Vec<candide::ImagePoint>,
     target: candide::Coverage,
     /// Per triangle, the linear part of the current-frame → reference map.
     inverse_maps: Vec<[f32; 4]>,
+    /// Per channel, the vertices it moves (for the anti-aliased region).
+    channel_vertices: Vec<Vec<usize>>,
+    fine_points: Vec<candide::ImagePoint>,
+    fine_target: candide::Coverage,
+    /// The anti-aliased regions of this step: in pixels (sub-pixel while merging).
+    fine_boxes: Vec<[f32; 4]>,
+    pixel_boxes: Vec<[usize; 4]>,
     normal: NormalEquations,
 }
 
-/// Accumulated Gauss-Newton normal equations (upper triangle of JᵀWJ, and JᵀWr).
+/// Accumulated Gauss-Newton normal equations (JᵀWJ, whole square, and JᵀWr).
 #[derive(Debug, Clone, Default)]
 struct NormalEquations {
     size: usize,
-    hessian: Vec<f32>,
+    /// 8-lane chunks per row of `hessian`: `size` rounded up.
+    chunks: usize,
+    hessian: Vec<[f32; 8]>,
     gradient: Vec<f32>,
+    padded_row: Vec<[f32; 8]>,
     used: usize,
 }
 
 impl NormalEquations {
     fn reset(&mut self, size: usize) {
         self.size = size;
+        self.chunks = size.div_ceil(8);
         self.hessian.clear();
-        self.hessian.resize(size * size, 0.0);
+        self.hessian.resize(size * self.chunks, [0.0; 8]);
         self.gradient.clear();
         self.gradient.resize(size, 0.0);
+        self.padded_row.clear();
+        self.padded_row.resize(self.chunks, [0.0; 8]);
         self.used = 0;
     }
 
+    /// JᵀWJ[p][q], p, q < size.
+    #[inline]
+    fn hessian_at(&self, p: usize, q: usize) -> f32 {
+        self.hessian[p * self.chunks + q / 8][q % 8]
+    }
+
+    /// The hottest loop of the estimator: the whole square in fixed 8-lane chunks of a
+    /// zero-padded row, the chunk count a constant. That vectorises, and beats half the
+    /// work (the triangle) done with variable lengths and bounds checks.
     #[inline]
     fn add(&mut self, row: &[f32], residual: f32, weight: f32) {
         let n = self.size;
-        for p in 0..n {
-            let wp = weight * row[p];
-            self.gradient[p] += wp * residual;
-            let h = &mut self.hessian[p * n..(p + 1) * n];
-            for q in p..n {
-                h[q] += wp * row[q];
-            }
+        for (k, &v) in row[..n].iter().enumerate() {
+            self.padded_row[k / 8][k % 8] = v;
+        }
+        match self.chunks {
+            1 => self.add_chunks::<1>(residual, weight),
+            2 => self.add_chunks::<2>(residual, weight),
+            3 => self.add_chunks::<3>(residual, weight),
+            _ => self.add_chunks::<4>(residual, weight),
         }
         self.used += 1;
+    }
+
+    #[inline]
+    fn add_chunks<const C: usize>(&mut self, residual: f32, weight: f32) {
+        let mut padded = [[0f32; 8]; C];
+        let count = C.min(self.chunks);
+        padded[..count].copy_from_slice(&self.padded_row[..count]);
+        let n = self.size;
+        for (p, h) in self
+            .hessian
+            .chunks_exact_mut(self.chunks)
+            .take(n)
+            .enumerate()
+        {
+            let wp = weight * padded[p / 8][p % 8];
+            self.gradient[p] += wp * residual;
+            for (h8, r8) in h.iter_mut().zip(&padded) {
+                for lane in 0..8 {
+                    h8[lane] += wp * r8[lane];
+                }
+            }
+        }
     }
 }
 
@@ -186,6 +257,7 @@ impl DenseEstimator {
                 template: Vec::new(),
                 stride,
                 reference: image.clone(),
+                sharpened: sharpen(image),
                 reference_positions: projection
                     .positions
                     .iter()
@@ -208,6 +280,18 @@ impl DenseEstimator {
             levels.push(level);
         }
         let state = setup.calibration.clone();
+        let channel_vertices = basis
+            .channels
+            .iter()
+            .map(|c| {
+                (0..c.positive_vectors.len())
+                    .filter(|&v| {
+                        c.positive_vectors[v] != DVec3::ZERO
+                            || c.negative_vectors.get(v).is_some_and(|d| *d != DVec3::ZERO)
+                    })
+                    .collect()
+            })
+            .collect();
         Ok(DenseEstimator {
             setup,
             options,
@@ -221,8 +305,14 @@ impl DenseEstimator {
             corners: Vec::new(),
             residuals: Vec::new(),
             points: Vec::new(),
+            grid_points: Vec::new(),
             target: candide::Coverage::default(),
             inverse_maps: Vec::new(),
+            channel_vertices,
+            fine_points: Vec::new(),
+            fine_target: candide::Coverage::default(),
+            fine_boxes: Vec::new(),
+            pixel_boxes: Vec::new(),
             normal: NormalEquations::default(),
         })
     }
@@ -263,12 +353,12 @@ impl DenseEstimator {
         if self.normal.used < np * 4 {
             return None;
         }
-        let hessian = &self.normal.hessian;
         let mut h: Vec<f64> = vec![0.0; np * np];
         for p in 0..np {
             for q in p..np {
-                h[p * np + q] = hessian[p * np + q] as f64;
-                h[q * np + p] = hessian[p * np + q] as f64;
+                let v = self.normal.hessian_at(p, q) as f64;
+                h[p * np + q] = v;
+                h[q * np + p] = v;
             }
         }
         let mut g: Vec<f64> = self.normal.gradient.iter().map(|&v| v as f64).collect();
@@ -386,11 +476,23 @@ impl DenseEstimator {
         let lv = &self.levels[level];
         let faces = &self.setup.model.faces;
         self.projection.image_points_into(&mut self.points);
+        // Rasterise only the sample grid (pixels 1 + k·stride): barycentric weights and
+        // depth are affine, so they are the same as at full size, for 1/stride² the work.
+        let stride = lv.stride;
+        let grid_width = image.width.saturating_sub(2).div_ceil(stride);
+        let grid_height = image.height.saturating_sub(2).div_ceil(stride);
+        let scale = 1.0 / stride as f64;
+        self.grid_points.clear();
+        self.grid_points
+            .extend(self.points.iter().map(|p| candide::ImagePoint {
+                position: (p.position - glam::DVec2::ONE) * scale,
+                depth: p.depth,
+            }));
         candide::coverage_into(
-            &self.points,
+            &self.grid_points,
             faces,
-            image.width,
-            image.height,
+            grid_width,
+            grid_height,
             &mut self.target,
         );
         // Per triangle: M = S·P⁻¹, P and S the edge matrices in the frame and reference.
@@ -417,22 +519,42 @@ impl DenseEstimator {
                 s10 * inv[1] + s11 * inv[3],
             ]
         }));
+        self.pixel_boxes.clear();
+        let area_sampling = self.options.area_sampling;
+        if level == 0 && area_sampling {
+            self.find_fine_boxes(image);
+            for b in 0..self.pixel_boxes.len() {
+                let region = self.pixel_boxes[b];
+                self.accumulate_supersampled(image, region, threshold);
+            }
+        }
+        let boxes = &self.pixel_boxes;
+        let faces = &self.setup.model.faces;
+        let lv = &self.levels[level];
         let rows = &self.projection.rows;
         let mut jrow = vec![0f32; np];
         let jrow = &mut jrow[..];
         let (gain, offset) = (self.gain as f32, self.offset as f32);
         let reference = &lv.reference;
         let width = image.width;
-        for y in (1..image.height.saturating_sub(1)).step_by(lv.stride) {
-            for x in (1..width.saturating_sub(1)).step_by(lv.stride) {
+        let inside = |x: usize, y: usize| {
+            boxes
+                .iter()
+                .any(|&[x0, y0, x1, y1]| x >= x0 && x <= x1 && y >= y0 && y <= y1)
+        };
+        for gy in 0..grid_height {
+            let y = 1 + gy * stride;
+            for gx in 0..grid_width {
+                let x = 1 + gx * stride;
                 let i = y * width + x;
-                let t = self.target.triangle[i];
-                if t == u32::MAX {
+                let g = gy * grid_width + gx;
+                let t = self.target.triangle[g];
+                if t == u32::MAX || inside(x, y) {
                     continue;
                 }
                 let m = self.inverse_maps[t as usize];
                 let [ia, ib, ic] = faces[t as usize].map(|v| v as usize);
-                let (b, c) = (self.target.beta[i], self.target.gamma[i]);
+                let (b, c) = (self.target.beta[g], self.target.gamma[g]);
                 let a = 1.0 - b - c;
                 let (sa, sb, sc) = (
                     lv.reference_positions[ia],
@@ -448,7 +570,15 @@ impl DenseEstimator {
                 // ∇R = Mᵀ ∇T (M maps the frame's pixel offsets to the reference's).
                 let rx = m[0] * texel.gx + m[2] * texel.gy;
                 let ry = m[1] * texel.gx + m[3] * texel.gy;
-                let r = image.value[i] - (gain * texel.value + offset);
+                // Catmull-Rom: a bilinear look-up blurs by up to half a pixel, as much as
+                // an eyelid moves per 0.3 unit at QCIF, and the blur varies with the
+                // sub-pixel phase (it biased the lids by 0.03-0.1).
+                let value = if area_sampling {
+                    reference.value_cubic(u, v)
+                } else {
+                    texel.value
+                };
+                let r = image.value[i] - (gain * value + offset);
                 self.residuals.push(r.abs());
                 motion_row(rows, n, [ia, ib, ic], [a, b, c], [rx, ry], jrow);
                 // ∂(g·R)/∂p: the same rounding as g·(∇R·motion).
@@ -460,6 +590,181 @@ impl DenseEstimator {
                     jrow[n + 1] = 0.0;
                 }
                 self.normal.add(jrow, r, huber_weight(r, threshold));
+            }
+        }
+    }
+}
+
+impl DenseEstimator {
+    /// The pixel boxes (x0, y0, x1, y1, inclusive) around the vertices of the units too
+    /// fine to be seen at one sample per pixel, into `fine_boxes`: one box per vertex
+    /// with a pixel of margin, overlapping boxes merged, so each eye gets its own box
+    /// and the nose between them keeps the cheap rows.
+    fn find_fine_boxes(&mut self, image: &GradientImage) {
+        self.fine_boxes.clear();
+        let n = self.projection.parameter_count;
+        let margin = 1.0;
+        for (k, vertices) in self.channel_vertices.iter().enumerate() {
+            let motion = vertices
+                .iter()
+                .map(|&v| {
+                    let row = &self.projection.rows[v * 2 * n..(v + 1) * 2 * n];
+                    row[6 + k].hypot(row[n + 6 + k])
+                })
+                .fold(0.0, f32::max);
+            if motion >= self.options.fine_unit_motion || motion == 0.0 {
+                continue;
+            }
+            for &v in vertices {
+                let [x, y] = self.corners[v];
+                if !image.contains(x, y, 1.0) {
+                    continue;
+                }
+                self.fine_boxes
+                    .push([x - margin, y - margin, x + margin, y + margin]);
+            }
+        }
+        // Merge until no two boxes touch (a handful of boxes: quadratic is fine).
+        let touching = |a: &[f32; 4], b: &[f32; 4]| {
+            a[0] <= b[2] + 1.0 && b[0] <= a[2] + 1.0 && a[1] <= b[3] + 1.0 && b[1] <= a[3] + 1.0
+        };
+        let mut merged = true;
+        while merged {
+            merged = false;
+            'outer: for a in 0..self.fine_boxes.len() {
+                for b in a + 1..self.fine_boxes.len() {
+                    if touching(&self.fine_boxes[a], &self.fine_boxes[b]) {
+                        let other = self.fine_boxes.swap_remove(b);
+                        let keep = &mut self.fine_boxes[a];
+                        *keep = [
+                            keep[0].min(other[0]),
+                            keep[1].min(other[1]),
+                            keep[2].max(other[2]),
+                            keep[3].max(other[3]),
+                        ];
+                        merged = true;
+                        break 'outer;
+                    }
+                }
+            }
+        }
+        // Whole pixels, inside the frame's interior like the other samples.
+        let clip = |v: f32, hi: usize| (v.max(1.0) as usize).min(hi.saturating_sub(2));
+        self.pixel_boxes.clear();
+        for b in &self.fine_boxes {
+            let x0 = clip(b[0].floor(), image.width);
+            let y0 = clip(b[1].floor(), image.height);
+            let x1 = clip(b[2].ceil(), image.width);
+            let y1 = clip(b[3].ceil(), image.height);
+            if x1 > x0 && y1 > y0 {
+                self.pixel_boxes.push([x0, y0, x1, y1]);
+            }
+        }
+    }
+
+    /// Render-and-compare rows over `region` of the finest level, each pixel the mean
+    /// of S×S sub-samples (S = `fine_supersample`). A camera pixel integrates its area,
+    /// so where an eyelid edge crosses it the pixel is a mix; one sample at its centre
+    /// can only say which side the centre is on, which quantises a lid that moves
+    /// 2 pixels per unit to half a unit. Every pixel of the region is used (no stride).
+    fn accumulate_supersampled(
+        &mut self,
+        image: &GradientImage,
+        region: [usize; 4],
+        threshold: f32,
+    ) {
+        let n = self.basis.parameter_count();
+        let np = n + 2;
+        let s = self.options.fine_supersample.max(1);
+        let [x0, y0, x1, y1] = region;
+        let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
+        // Sub-sample (X, Y) of the box sits at image (x0 + (X + ½)/S − ½, ...).
+        let scale = s as f64;
+        self.fine_points.clear();
+        self.fine_points
+            .extend(self.points.iter().map(|p| candide::ImagePoint {
+                position: glam::DVec2::new(
+                    (p.position.x - x0 as f64 + 0.5) * scale - 0.5,
+                    (p.position.y - y0 as f64 + 0.5) * scale - 0.5,
+                ),
+                depth: p.depth,
+            }));
+        let faces = &self.setup.model.faces;
+        candide::coverage_into(
+            &self.fine_points,
+            faces,
+            bw * s,
+            bh * s,
+            &mut self.fine_target,
+        );
+        let lv = &self.levels[0];
+        let rows = &self.projection.rows;
+        let reference = &lv.reference;
+        let (gain, offset) = (self.gain as f32, self.offset as f32);
+        let mut jrow = vec![0f32; np];
+        let sub_width = bw * s;
+        let inverse = 1.0 / (s * s) as f32;
+        // Per pixel, the sub-samples' gradients summed per mesh vertex (weighted by the
+        // barycentric weights): one product with the vertex Jacobians per vertex instead
+        // of one per sub-sample and corner. At most 3 distinct vertices per sub-sample.
+        let mut vertex_gradients: Vec<(usize, f32, f32)> = Vec::with_capacity(3 * s * s);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                vertex_gradients.clear();
+                let mut value = 0.0f32;
+                let mut covered = 0;
+                for sy in 0..s {
+                    for sx in 0..s {
+                        let i = ((y - y0) * s + sy) * sub_width + (x - x0) * s + sx;
+                        let t = self.fine_target.triangle[i];
+                        if t == u32::MAX {
+                            continue;
+                        }
+                        let m = self.inverse_maps[t as usize];
+                        let corners = faces[t as usize].map(|v| v as usize);
+                        let (b, c) = (self.fine_target.beta[i], self.fine_target.gamma[i]);
+                        let weights = [1.0 - b - c, b, c];
+                        let [sa, sb, sc] = corners.map(|v| lv.reference_positions[v]);
+                        let u = weights[0] * sa[0] + weights[1] * sb[0] + weights[2] * sc[0];
+                        let v = weights[0] * sa[1] + weights[1] * sb[1] + weights[2] * sc[1];
+                        let texel = reference.sample(u, v);
+                        let rx = m[0] * texel.gx + m[2] * texel.gy;
+                        let ry = m[1] * texel.gx + m[3] * texel.gy;
+                        for (&vertex, &w) in corners.iter().zip(&weights) {
+                            match vertex_gradients.iter_mut().find(|e| e.0 == vertex) {
+                                Some(e) => {
+                                    e.1 += w * rx;
+                                    e.2 += w * ry;
+                                }
+                                None => vertex_gradients.push((vertex, w * rx, w * ry)),
+                            }
+                        }
+                        value += lv.sharpened.value_cubic(u, v);
+                        covered += 1;
+                    }
+                }
+                // Only pixels wholly inside the face: the outline is the other rows' job.
+                if covered < s * s {
+                    continue;
+                }
+                value *= inverse;
+                let r = image.value[y * image.width + x] - (gain * value + offset);
+                self.residuals.push(r.abs());
+                jrow[..n].iter_mut().for_each(|j| *j = 0.0);
+                for &(vertex, gx, gy) in &vertex_gradients {
+                    let row = &rows[vertex * 2 * n..(vertex + 1) * 2 * n];
+                    let (gx, gy) = (gain * inverse * gx, gain * inverse * gy);
+                    for k in 0..n {
+                        jrow[k] += gx * row[k] + gy * row[n + k];
+                    }
+                }
+                jrow[n] = -value;
+                jrow[n + 1] = -1.0;
+                if !self.options.photometric {
+                    jrow[n] = 0.0;
+                    jrow[n + 1] = 0.0;
+                }
+                self.normal.add(&jrow, r, huber_weight(r, threshold));
             }
         }
     }
@@ -483,6 +788,23 @@ fn motion_row(
         let di = a * ra[n + k] + b * rb[n + k] + c * rc[n + k];
         jrow[k] = g[0] * dj + g[1] * di;
     }
+}
+
+/// The reference with a camera pixel's box blur undone to second order:
+/// S = R − (σ²/2)∇²R, σ² = 1/12 per axis.
+fn sharpen(image: &GradientImage) -> GradientImage {
+    let (w, h) = (image.width, image.height);
+    let amount = 1.0 / 24.0;
+    let v = &image.value;
+    let mut out = v.clone();
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let i = y * w + x;
+            let lap = v[i - 1] + v[i + 1] + v[i - w] + v[i + w] - 4.0 * v[i];
+            out[i] = v[i] - amount * lap;
+        }
+    }
+    GradientImage::from_values(w, h, out)
 }
 
 /// Huber's weight: 1 inside the threshold, threshold/|r| outside.

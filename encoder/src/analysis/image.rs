@@ -131,12 +131,62 @@ impl GradientImage {
         }
     }
 
+    /// Catmull-Rom (bicubic) look-up of the value: far less blur than bilinear.
+    /// Borders replicated.
+    #[inline]
+    pub fn value_cubic(&self, x: f32, y: f32) -> f32 {
+        let (w, h) = (self.width, self.height);
+        if w < 4 || h < 4 {
+            return self.value_at(x, y);
+        }
+        // Clamped first, so truncation is the floor and every tap index stays in range.
+        let x = x.clamp(0.0, (w - 1) as f32);
+        let y = y.clamp(0.0, (h - 1) as f32);
+        let (xi, yi) = (x as usize, y as usize);
+        let kx = catmull_rom(x - xi as f32);
+        let ky = catmull_rom(y - yi as f32);
+        if xi >= 1 && yi >= 1 && xi + 2 < w && yi + 2 < h {
+            // Interior: no per-tap clamping.
+            let mut sum = 0.0;
+            for (dy, wy) in ky.iter().enumerate() {
+                let start = (yi + dy - 1) * w + xi - 1;
+                let row = &self.value[start..start + 4];
+                sum += wy * (kx[0] * row[0] + kx[1] * row[1] + kx[2] * row[2] + kx[3] * row[3]);
+            }
+            return sum;
+        }
+        let tap = |i: usize, d: usize, n: usize| (i + d).saturating_sub(1).min(n - 1);
+        let mut sum = 0.0;
+        for (dy, wy) in ky.iter().enumerate() {
+            let row = &self.value[tap(yi, dy, h) * w..][..w];
+            let mut acc = 0.0;
+            for (dx, wx) in kx.iter().enumerate() {
+                acc += wx * row[tap(xi, dx, w)];
+            }
+            sum += wy * acc;
+        }
+        sum
+    }
+
     /// Bilinear look-up of the value only.
     #[inline]
     pub fn value_at(&self, x: f32, y: f32) -> f32 {
         let (i, w) = self.bilinear(x, y);
         self.interpolate(&self.value, i, w)
     }
+}
+
+/// Catmull-Rom weights of the 4 taps around a fractional offset `t` in [0, 1).
+#[inline]
+fn catmull_rom(t: f32) -> [f32; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
 }
 
 /// A coarse-to-fine pyramid: level 0 is full size, each next level half the size.
