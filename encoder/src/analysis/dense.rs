@@ -145,76 +145,100 @@ pub struct DenseEstimator {
     normal: NormalEquations,
 }
 
-/// Accumulated Gauss-Newton normal equations (JᵀWJ, whole square, and JᵀWr).
+/// Accumulated Gauss-Newton normal equations: JᵀWJ (upper triangle) and JᵀWr.
+///
+/// Rows are gathered in batches of [`Self::BATCH`], stored by parameter, and each batch is
+/// added as dot products over its rows in 8 independent lanes: that vectorises, where a
+/// rank-1 update per row did not (it was a quarter of the analysis time).
 #[derive(Debug, Clone, Default)]
 struct NormalEquations {
     size: usize,
-    /// 8-lane chunks per row of `hessian`: `size` rounded up.
-    chunks: usize,
-    hessian: Vec<[f32; 8]>,
+    hessian: Vec<f32>,
     gradient: Vec<f32>,
-    padded_row: Vec<[f32; 8]>,
+    /// Per parameter p, the batch's w·J[p] (`BATCH / 8` lanes of 8).
+    weighted: Vec<[f32; 8]>,
+    /// Per parameter q, the batch's J[q].
+    plain: Vec<[f32; 8]>,
+    residual: Vec<[f32; 8]>,
+    filled: usize,
     used: usize,
 }
 
 impl NormalEquations {
+    const BATCH: usize = 64;
+    const CHUNKS: usize = Self::BATCH / 8;
+
     fn reset(&mut self, size: usize) {
         self.size = size;
-        self.chunks = size.div_ceil(8);
         self.hessian.clear();
-        self.hessian.resize(size * self.chunks, [0.0; 8]);
+        self.hessian.resize(size * size, 0.0);
         self.gradient.clear();
         self.gradient.resize(size, 0.0);
-        self.padded_row.clear();
-        self.padded_row.resize(self.chunks, [0.0; 8]);
+        for buffer in [&mut self.weighted, &mut self.plain] {
+            buffer.clear();
+            buffer.resize(size * Self::CHUNKS, [0.0; 8]);
+        }
+        self.residual.clear();
+        self.residual.resize(Self::CHUNKS, [0.0; 8]);
+        self.filled = 0;
         self.used = 0;
     }
 
-    /// JᵀWJ[p][q], p, q < size.
-    #[inline]
-    fn hessian_at(&self, p: usize, q: usize) -> f32 {
-        self.hessian[p * self.chunks + q / 8][q % 8]
-    }
-
-    /// The hottest loop of the estimator: the whole square in fixed 8-lane chunks of a
-    /// zero-padded row, the chunk count a constant. That vectorises, and beats half the
-    /// work (the triangle) done with variable lengths and bounds checks.
     #[inline]
     fn add(&mut self, row: &[f32], residual: f32, weight: f32) {
-        let n = self.size;
-        for (k, &v) in row[..n].iter().enumerate() {
-            self.padded_row[k / 8][k % 8] = v;
+        let (chunk, lane) = (self.filled / 8, self.filled % 8);
+        for (p, &value) in row[..self.size].iter().enumerate() {
+            self.weighted[p * Self::CHUNKS + chunk][lane] = weight * value;
+            self.plain[p * Self::CHUNKS + chunk][lane] = value;
         }
-        match self.chunks {
-            1 => self.add_chunks::<1>(residual, weight),
-            2 => self.add_chunks::<2>(residual, weight),
-            3 => self.add_chunks::<3>(residual, weight),
-            _ => self.add_chunks::<4>(residual, weight),
-        }
+        self.residual[chunk][lane] = residual;
+        self.filled += 1;
         self.used += 1;
+        if self.filled == Self::BATCH {
+            self.flush();
+        }
     }
 
-    #[inline]
-    fn add_chunks<const C: usize>(&mut self, residual: f32, weight: f32) {
-        let mut padded = [[0f32; 8]; C];
-        let count = C.min(self.chunks);
-        padded[..count].copy_from_slice(&self.padded_row[..count]);
-        let n = self.size;
-        for (p, h) in self
-            .hessian
-            .chunks_exact_mut(self.chunks)
-            .take(n)
-            .enumerate()
-        {
-            let wp = weight * padded[p / 8][p % 8];
-            self.gradient[p] += wp * residual;
-            for (h8, r8) in h.iter_mut().zip(&padded) {
-                for lane in 0..8 {
-                    h8[lane] += wp * r8[lane];
-                }
+    /// Adds the gathered rows; an incomplete batch is padded with zero rows.
+    fn flush(&mut self) {
+        if self.filled == 0 {
+            return;
+        }
+        for i in self.filled..Self::BATCH {
+            let (chunk, lane) = (i / 8, i % 8);
+            for p in 0..self.size {
+                self.weighted[p * Self::CHUNKS + chunk][lane] = 0.0;
             }
         }
+        let n = self.size;
+        for p in 0..n {
+            let a = &self.weighted[p * Self::CHUNKS..(p + 1) * Self::CHUNKS];
+            self.gradient[p] += lane_dot(a, &self.residual);
+            for q in p..n {
+                let b = &self.plain[q * Self::CHUNKS..(q + 1) * Self::CHUNKS];
+                self.hessian[p * n + q] += lane_dot(a, b);
+            }
+        }
+        self.filled = 0;
     }
+
+    /// JᵀWJ[p][q] for p ≤ q (after [`Self::flush`]).
+    #[inline]
+    fn hessian_at(&self, p: usize, q: usize) -> f32 {
+        self.hessian[p * self.size + q]
+    }
+}
+
+/// Σ a·b over 8-lane chunks, summed per lane first (so it vectorises).
+#[inline]
+fn lane_dot(a: &[[f32; 8]], b: &[[f32; 8]]) -> f32 {
+    let mut acc = [0f32; 8];
+    for (ca, cb) in a.iter().zip(b) {
+        for lane in 0..8 {
+            acc[lane] += ca[lane] * cb[lane];
+        }
+    }
+    acc.iter().sum()
 }
 
 impl DenseEstimator {
@@ -349,6 +373,7 @@ impl DenseEstimator {
         } else {
             self.accumulate_reference(level, image, threshold);
         }
+        self.normal.flush();
         let data_scale = self.normal.used as f64;
         if self.normal.used < np * 4 {
             return None;
@@ -830,7 +855,12 @@ fn robust_sigma(abs_residuals: &mut [f32]) -> f32 {
 impl MotionEstimator for DenseEstimator {
     fn analyse(&mut self, frame: &Frame) -> Result<FrameAnalysis, EncoderError> {
         check_frame_size(&self.setup.reference, frame)?;
-        let pyramid = Pyramid::new(&frame.y, self.levels.len());
+        // The render-and-compare levels read the frame's values only.
+        let pyramid = Pyramid::with_gradients_from(
+            &frame.y,
+            self.levels.len(),
+            self.options.synthesis_levels,
+        );
         let mut sigma = 10.0f32;
         let coarsest = pyramid.levels.len().min(self.levels.len());
         for level in (0..coarsest).rev() {

@@ -28,6 +28,18 @@ impl GradientImage {
         GradientImage::from_values(plane.width, plane.height, value)
     }
 
+    /// The image without its gradients (zero): for levels whose gradients are never
+    /// looked up, as the render-and-compare finest level of the current frame.
+    pub fn without_gradients(width: usize, height: usize, value: Vec<f32>) -> GradientImage {
+        GradientImage {
+            width,
+            height,
+            value,
+            gx: vec![0.0; width * height],
+            gy: vec![0.0; width * height],
+        }
+    }
+
     pub fn from_values(width: usize, height: usize, value: Vec<f32>) -> GradientImage {
         let mut img = GradientImage {
             width,
@@ -67,8 +79,9 @@ impl GradientImage {
         }
     }
 
-    /// Half-size image by 2x2 box filter (the next pyramid level).
-    pub fn downsample(&self) -> GradientImage {
+    /// Half-size image by 2x2 box filter (the next pyramid level), with or without its
+    /// gradients.
+    pub fn downsample(&self, gradients: bool) -> GradientImage {
         let (w, h) = (self.width / 2, self.height / 2);
         let mut value = vec![0.0; w * h];
         for y in 0..h {
@@ -81,7 +94,11 @@ impl GradientImage {
                         + self.value[i + self.width + 1]);
             }
         }
-        GradientImage::from_values(w, h, value)
+        if gradients {
+            GradientImage::from_values(w, h, value)
+        } else {
+            GradientImage::without_gradients(w, h, value)
+        }
     }
 
     /// Is (x, y) inside the image, away from the border by `margin` pixels?
@@ -197,13 +214,30 @@ pub struct Pyramid {
 
 impl Pyramid {
     pub fn new(plane: &Plane, levels: usize) -> Pyramid {
-        let mut out = vec![GradientImage::from_plane(plane)];
-        for _ in 1..levels.max(1) {
+        Pyramid::with_gradients_from(plane, levels, 0)
+    }
+
+    /// Levels below `first_with_gradients` carry zero gradients: Sobel there is wasted
+    /// work when only their values are read (6 % of a dense QCIF analysis).
+    pub fn with_gradients_from(
+        plane: &Plane,
+        levels: usize,
+        first_with_gradients: usize,
+    ) -> Pyramid {
+        let value: Vec<f32> = plane.data.iter().map(|&v| v as f32).collect();
+        let (w, h) = (plane.width, plane.height);
+        let first = if first_with_gradients == 0 {
+            GradientImage::from_values(w, h, value)
+        } else {
+            GradientImage::without_gradients(w, h, value)
+        };
+        let mut out = vec![first];
+        for level in 1..levels.max(1) {
             let Some(last) = out.last() else { break };
             if last.width < 16 || last.height < 16 {
                 break;
             }
-            let next = last.downsample();
+            let next = last.downsample(level >= first_with_gradients);
             out.push(next);
         }
         Pyramid { levels: out }
