@@ -512,3 +512,24 @@ fn raster(
         }
     });
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{ceil_fast, floor_fast};
+
+    #[test]
+    fn fast_floor_and_ceil_equal_the_library_ones() {
+        let mut x = -70000.0f32;
+        while x < 70000.0 {
+            for v in [x, x + 0.25, x + 0.5, x + 0.999, -x] {
+                assert_eq!(floor_fast(v), v.floor(), "floor {v}");
+                assert_eq!(ceil_fast(v), v.ceil(), "ceil {v}");
+            }
+            x += 0.37;
+        }
+        for v in [0.0f32, 1e-30, -1e-30, 8388607.5, -8388607.5, 1e9, -1e9] {
+            assert_eq!(floor_fast(v), v.floor(), "floor {v}");
+            assert_eq!(ceil_fast(v), v.ceil(), "ceil {v}");
+        }
+    }
+}

@@ -139,8 +139,7 @@ pub struct DenseEstimator {
     channel_vertices: Vec<Vec<usize>>,
     fine_points: Vec<candide::ImagePoint>,
     fine_target: candide::Coverage,
-    /// The anti-aliased regions of this step: in pixels (sub-pixel while merging).
-    fine_boxes: Vec<[f32; 4]>,
+    /// The anti-aliased regions of this step (x0, y0, x1, y1, inclusive), disjoint.
     pixel_boxes: Vec<[usize; 4]>,
     normal: NormalEquations,
 }
@@ -281,7 +280,12 @@ impl DenseEstimator {
                 template: Vec::new(),
                 stride,
                 reference: image.clone(),
-                sharpened: sharpen(image),
+                // Only the finest level's boxes read it.
+                sharpened: if l == 0 {
+                    sharpen(image)
+                } else {
+                    GradientImage::default()
+                },
                 reference_positions: projection
                     .positions
                     .iter()
@@ -335,7 +339,6 @@ impl DenseEstimator {
             channel_vertices,
             fine_points: Vec::new(),
             fine_target: candide::Coverage::default(),
-            fine_boxes: Vec::new(),
             pixel_boxes: Vec::new(),
             normal: NormalEquations::default(),
         })
@@ -608,7 +611,7 @@ impl DenseEstimator {
                 motion_row(rows, n, [ia, ib, ic], [a, b, c], [rx, ry], jrow);
                 // ∂(g·R)/∂p: the same rounding as g·(∇R·motion).
                 jrow[..n].iter_mut().for_each(|j| *j *= gain);
-                jrow[n] = -texel.value;
+                jrow[n] = -value;
                 jrow[n + 1] = -1.0;
                 if !self.options.photometric {
                     jrow[n] = 0.0;
@@ -622,13 +625,15 @@ impl DenseEstimator {
 
 impl DenseEstimator {
     /// The pixel boxes (x0, y0, x1, y1, inclusive) around the vertices of the units too
-    /// fine to be seen at one sample per pixel, into `fine_boxes`: one box per vertex
+    /// fine to be seen at one sample per pixel, into `pixel_boxes`: one box per vertex
     /// with a pixel of margin, overlapping boxes merged, so each eye gets its own box
     /// and the nose between them keeps the cheap rows.
     fn find_fine_boxes(&mut self, image: &GradientImage) {
-        self.fine_boxes.clear();
+        self.pixel_boxes.clear();
         let n = self.projection.parameter_count;
         let margin = 1.0;
+        // Whole pixels, inside the frame's interior like the other samples.
+        let clip = |v: f32, hi: usize| (v.max(1.0) as usize).min(hi.saturating_sub(2));
         for (k, vertices) in self.channel_vertices.iter().enumerate() {
             let motion = vertices
                 .iter()
@@ -645,46 +650,18 @@ impl DenseEstimator {
                 if !image.contains(x, y, 1.0) {
                     continue;
                 }
-                self.fine_boxes
-                    .push([x - margin, y - margin, x + margin, y + margin]);
-            }
-        }
-        // Merge until no two boxes touch (a handful of boxes: quadratic is fine).
-        let touching = |a: &[f32; 4], b: &[f32; 4]| {
-            a[0] <= b[2] + 1.0 && b[0] <= a[2] + 1.0 && a[1] <= b[3] + 1.0 && b[1] <= a[3] + 1.0
-        };
-        let mut merged = true;
-        while merged {
-            merged = false;
-            'outer: for a in 0..self.fine_boxes.len() {
-                for b in a + 1..self.fine_boxes.len() {
-                    if touching(&self.fine_boxes[a], &self.fine_boxes[b]) {
-                        let other = self.fine_boxes.swap_remove(b);
-                        let keep = &mut self.fine_boxes[a];
-                        *keep = [
-                            keep[0].min(other[0]),
-                            keep[1].min(other[1]),
-                            keep[2].max(other[2]),
-                            keep[3].max(other[3]),
-                        ];
-                        merged = true;
-                        break 'outer;
-                    }
+                let b = [
+                    clip((x - margin).floor(), image.width),
+                    clip((y - margin).floor(), image.height),
+                    clip((x + margin).ceil(), image.width),
+                    clip((y + margin).ceil(), image.height),
+                ];
+                if b[2] > b[0] && b[3] > b[1] && !self.pixel_boxes.contains(&b) {
+                    self.pixel_boxes.push(b);
                 }
             }
         }
-        // Whole pixels, inside the frame's interior like the other samples.
-        let clip = |v: f32, hi: usize| (v.max(1.0) as usize).min(hi.saturating_sub(2));
-        self.pixel_boxes.clear();
-        for b in &self.fine_boxes {
-            let x0 = clip(b[0].floor(), image.width);
-            let y0 = clip(b[1].floor(), image.height);
-            let x1 = clip(b[2].ceil(), image.width);
-            let y1 = clip(b[3].ceil(), image.height);
-            if x1 > x0 && y1 > y0 {
-                self.pixel_boxes.push([x0, y0, x1, y1]);
-            }
-        }
+        merge_touching_boxes(&mut self.pixel_boxes);
     }
 
     /// Render-and-compare rows over `region` of the finest level, each pixel the mean
@@ -752,6 +729,10 @@ impl DenseEstimator {
                         let [sa, sb, sc] = corners.map(|v| lv.reference_positions[v]);
                         let u = weights[0] * sa[0] + weights[1] * sb[0] + weights[2] * sc[0];
                         let v = weights[0] * sa[1] + weights[1] * sb[1] + weights[2] * sc[1];
+                        // Off the reference's interior, as the other rows: not counted.
+                        if !reference.contains(u, v, 1.0) {
+                            continue;
+                        }
                         let texel = reference.sample(u, v);
                         let rx = m[0] * texel.gx + m[2] * texel.gy;
                         let ry = m[1] * texel.gx + m[3] * texel.gy;
@@ -815,6 +796,34 @@ fn motion_row(
     }
 }
 
+/// Merges pixel boxes (x0, y0, x1, y1, inclusive) until no two overlap or touch, so that
+/// no pixel is counted twice. A handful of boxes: quadratic is fine.
+fn merge_touching_boxes(boxes: &mut Vec<[usize; 4]>) {
+    let touching = |a: &[usize; 4], b: &[usize; 4]| {
+        a[0] <= b[2] + 1 && b[0] <= a[2] + 1 && a[1] <= b[3] + 1 && b[1] <= a[3] + 1
+    };
+    let mut merged = true;
+    while merged {
+        merged = false;
+        'outer: for a in 0..boxes.len() {
+            for b in a + 1..boxes.len() {
+                if touching(&boxes[a], &boxes[b]) {
+                    let other = boxes.swap_remove(b);
+                    let keep = &mut boxes[a];
+                    *keep = [
+                        keep[0].min(other[0]),
+                        keep[1].min(other[1]),
+                        keep[2].max(other[2]),
+                        keep[3].max(other[3]),
+                    ];
+                    merged = true;
+                    break 'outer;
+                }
+            }
+        }
+    }
+}
+
 /// The reference with a camera pixel's box blur undone to second order:
 /// S = R − (σ²/2)∇²R, σ² = 1/12 per axis.
 fn sharpen(image: &GradientImage) -> GradientImage {
@@ -829,7 +838,7 @@ fn sharpen(image: &GradientImage) -> GradientImage {
             out[i] = v[i] - amount * lap;
         }
     }
-    GradientImage::from_values(w, h, out)
+    GradientImage::without_gradients(w, h, out)
 }
 
 /// Huber's weight: 1 inside the threshold, threshold/|r| outside.
@@ -899,5 +908,110 @@ impl MotionEstimator for DenseEstimator {
         self.state = state;
         self.gain = 1.0;
         self.offset = 0.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic stream of values in [-1, 1).
+    fn values(seed: u64) -> impl FnMut() -> f32 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        }
+    }
+
+    #[test]
+    fn batched_normal_equations_equal_the_row_by_row_sums() {
+        let size = 15;
+        for rows in [1, 7, 63, 64, 65, 200] {
+            let mut next = values(rows as u64);
+            let mut normal = NormalEquations::default();
+            normal.reset(size);
+            let mut hessian = vec![0f64; size * size];
+            let mut gradient = vec![0f64; size];
+            for _ in 0..rows {
+                let row: Vec<f32> = (0..size).map(|_| next()).collect();
+                let (residual, weight) = (next() * 10.0, next().abs());
+                normal.add(&row, residual, weight);
+                for p in 0..size {
+                    let wp = (weight * row[p]) as f64;
+                    gradient[p] += wp * residual as f64;
+                    for q in 0..size {
+                        hessian[p * size + q] += wp * row[q] as f64;
+                    }
+                }
+            }
+            normal.flush();
+            assert_eq!(normal.used, rows);
+            for p in 0..size {
+                assert!(
+                    (normal.gradient[p] as f64 - gradient[p]).abs()
+                        < 1e-3 * (1.0 + gradient[p].abs())
+                );
+                for q in p..size {
+                    let expected = hessian[p * size + q];
+                    let got = normal.hessian_at(p, q) as f64;
+                    assert!(
+                        (got - expected).abs() < 1e-4 * (1.0 + expected.abs()),
+                        "rows {rows} ({p},{q}): {got} vs {expected}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn merged_boxes_are_disjoint_and_cover_their_inputs() {
+        let inputs = vec![
+            [1, 1, 3, 3],
+            [4, 1, 6, 3],  // touches the first: merged
+            [5, 8, 7, 10], // apart
+            [20, 20, 22, 22],
+            [21, 21, 25, 23], // overlaps the one before
+        ];
+        let mut boxes = inputs.clone();
+        merge_touching_boxes(&mut boxes);
+        assert_eq!(boxes.len(), 3, "{boxes:?}");
+        for (a, ba) in boxes.iter().enumerate() {
+            for bb in &boxes[a + 1..] {
+                let apart = ba[2] + 1 < bb[0]
+                    || bb[2] + 1 < ba[0]
+                    || ba[3] + 1 < bb[1]
+                    || bb[3] + 1 < ba[1];
+                assert!(apart, "{ba:?} and {bb:?} touch");
+            }
+        }
+        for i in &inputs {
+            assert!(
+                boxes
+                    .iter()
+                    .any(|b| b[0] <= i[0] && b[1] <= i[1] && b[2] >= i[2] && b[3] >= i[3]),
+                "{i:?} not covered"
+            );
+        }
+    }
+
+    #[test]
+    fn sharpening_leaves_flat_and_linear_images_alone() {
+        let (w, h) = (12, 9);
+        let ramp: Vec<f32> = (0..w * h)
+            .map(|i| (i % w) as f32 * 3.0 + (i / w) as f32)
+            .collect();
+        let sharp = sharpen(&GradientImage::without_gradients(w, h, ramp.clone()));
+        for (a, b) in sharp.value.iter().zip(&ramp) {
+            assert!((a - b).abs() < 1e-4);
+        }
+        // A bright dot gets brighter and its neighbours darker (the blur undone).
+        let mut dot = vec![10.0f32; w * h];
+        dot[4 * w + 5] = 50.0;
+        let sharp = sharpen(&GradientImage::without_gradients(w, h, dot));
+        assert!(sharp.value[4 * w + 5] > 50.0);
+        assert!(sharp.value[4 * w + 6] < 10.0);
     }
 }

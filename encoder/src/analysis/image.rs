@@ -156,6 +156,7 @@ impl GradientImage {
         if w < 4 || h < 4 {
             return self.value_at(x, y);
         }
+        // (w, h ≥ 4 from here: every tap below is in range.)
         // Clamped first, so truncation is the floor and every tap index stays in range.
         let x = x.clamp(0.0, (w - 1) as f32);
         let y = y.clamp(0.0, (h - 1) as f32);
@@ -185,9 +186,19 @@ impl GradientImage {
         sum
     }
 
-    /// Bilinear look-up of the value only.
+    /// Bilinear look-up of the value only (nearest pixel on an image under 2×2, 0 on an
+    /// empty one).
     #[inline]
     pub fn value_at(&self, x: f32, y: f32) -> f32 {
+        if self.width < 2 || self.height < 2 {
+            let column = (x.max(0.0) as usize).min(self.width.saturating_sub(1));
+            let row = (y.max(0.0) as usize).min(self.height.saturating_sub(1));
+            return self
+                .value
+                .get(row * self.width + column)
+                .copied()
+                .unwrap_or(0.0);
+        }
         let (i, w) = self.bilinear(x, y);
         self.interpolate(&self.value, i, w)
     }
@@ -241,5 +252,43 @@ impl Pyramid {
             out.push(next);
         }
         Pyramid { levels: out }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn catmull_rom_reproduces_a_linear_ramp_and_replicates_borders() {
+        let (w, h) = (16, 12);
+        let ramp: Vec<f32> = (0..w * h)
+            .map(|i| 2.0 * (i % w) as f32 + 0.5 * (i / w) as f32)
+            .collect();
+        let image = GradientImage::without_gradients(w, h, ramp);
+        for &(x, y) in &[(3.25f32, 4.5f32), (7.9, 1.1), (12.5, 9.75), (1.0, 1.0)] {
+            let expected = 2.0 * x + 0.5 * y;
+            assert!(
+                (image.value_cubic(x, y) - expected).abs() < 1e-3,
+                "({x}, {y})"
+            );
+        }
+        // Outside: clamped to the border pixel.
+        assert!((image.value_cubic(-5.0, 0.0) - 0.0).abs() < 1e-4);
+        assert!((image.value_cubic(100.0, 100.0) - image.value[w * h - 1]).abs() < 1e-4);
+    }
+
+    #[test]
+    fn look_ups_on_tiny_images_do_not_panic() {
+        for (w, h) in [(0, 0), (1, 1), (1, 5), (5, 1), (3, 3), (4, 4)] {
+            let image = GradientImage::without_gradients(w, h, vec![7.0; w * h]);
+            for &(x, y) in &[(0.0f32, 0.0f32), (0.5, 0.5), (-3.0, 9.0), (f32::NAN, 1.0)] {
+                let v = image.value_cubic(x, y);
+                assert!(
+                    v.is_nan() || w * h == 0 || (v - 7.0).abs() < 1e-3,
+                    "{w}x{h} at ({x}, {y}): {v}"
+                );
+            }
+        }
     }
 }
