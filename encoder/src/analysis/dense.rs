@@ -480,12 +480,7 @@ impl DenseEstimator {
                 [sample.gx, sample.gy],
                 jrow,
             );
-            jrow[n] = -t;
-            jrow[n + 1] = -1.0;
-            if !self.options.photometric {
-                jrow[n] = 0.0;
-                jrow[n + 1] = 0.0;
-            }
+            set_photometric_columns(jrow, n, t, self.options.photometric);
             self.normal.add(jrow, r, huber_weight(r, threshold));
         }
     }
@@ -509,13 +504,12 @@ impl DenseEstimator {
         let stride = lv.stride;
         let grid_width = image.width.saturating_sub(2).div_ceil(stride);
         let grid_height = image.height.saturating_sub(2).div_ceil(stride);
-        let scale = 1.0 / stride as f64;
-        self.grid_points.clear();
-        self.grid_points
-            .extend(self.points.iter().map(|p| candide::ImagePoint {
-                position: (p.position - glam::DVec2::ONE) * scale,
-                depth: p.depth,
-            }));
+        points_on_grid(
+            &self.points,
+            glam::DVec2::ONE,
+            1.0 / stride as f64,
+            &mut self.grid_points,
+        );
         candide::coverage_into(
             &self.grid_points,
             faces,
@@ -611,12 +605,7 @@ impl DenseEstimator {
                 motion_row(rows, n, [ia, ib, ic], [a, b, c], [rx, ry], jrow);
                 // ∂(g·R)/∂p: the same rounding as g·(∇R·motion).
                 jrow[..n].iter_mut().for_each(|j| *j *= gain);
-                jrow[n] = -value;
-                jrow[n + 1] = -1.0;
-                if !self.options.photometric {
-                    jrow[n] = 0.0;
-                    jrow[n + 1] = 0.0;
-                }
+                set_photometric_columns(jrow, n, value, self.options.photometric);
                 self.normal.add(jrow, r, huber_weight(r, threshold));
             }
         }
@@ -630,18 +619,11 @@ impl DenseEstimator {
     /// and the nose between them keeps the cheap rows.
     fn find_fine_boxes(&mut self, image: &GradientImage) {
         self.pixel_boxes.clear();
-        let n = self.projection.parameter_count;
         let margin = 1.0;
         // Whole pixels, inside the frame's interior like the other samples.
         let clip = |v: f32, hi: usize| (v.max(1.0) as usize).min(hi.saturating_sub(2));
         for (k, vertices) in self.channel_vertices.iter().enumerate() {
-            let motion = vertices
-                .iter()
-                .map(|&v| {
-                    let row = &self.projection.rows[v * 2 * n..(v + 1) * 2 * n];
-                    row[6 + k].hypot(row[n + 6 + k])
-                })
-                .fold(0.0, f32::max);
+            let motion = self.channel_motion(6 + k);
             if motion >= self.options.fine_unit_motion || motion == 0.0 {
                 continue;
             }
@@ -682,15 +664,8 @@ impl DenseEstimator {
         let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
         // Sub-sample (X, Y) of the box sits at image (x0 + (X + ½)/S − ½, ...).
         let scale = s as f64;
-        self.fine_points.clear();
-        self.fine_points
-            .extend(self.points.iter().map(|p| candide::ImagePoint {
-                position: glam::DVec2::new(
-                    (p.position.x - x0 as f64 + 0.5) * scale - 0.5,
-                    (p.position.y - y0 as f64 + 0.5) * scale - 0.5,
-                ),
-                depth: p.depth,
-            }));
+        let origin = glam::DVec2::new(x0 as f64, y0 as f64) - 0.5 + 0.5 / scale;
+        points_on_grid(&self.points, origin, scale, &mut self.fine_points);
         let faces = &self.setup.model.faces;
         candide::coverage_into(
             &self.fine_points,
@@ -764,12 +739,7 @@ impl DenseEstimator {
                         jrow[k] += gx * row[k] + gy * row[n + k];
                     }
                 }
-                jrow[n] = -value;
-                jrow[n + 1] = -1.0;
-                if !self.options.photometric {
-                    jrow[n] = 0.0;
-                    jrow[n + 1] = 0.0;
-                }
+                set_photometric_columns(&mut jrow, n, value, self.options.photometric);
                 self.normal.add(&jrow, r, huber_weight(r, threshold));
             }
         }
@@ -839,6 +809,33 @@ fn sharpen(image: &GradientImage) -> GradientImage {
         }
     }
     GradientImage::without_gradients(w, h, out)
+}
+
+/// The photometric columns of a row: ∂r/∂g = −T and ∂r/∂b = −1, or 0 when the gain and
+/// offset are not estimated.
+#[inline]
+fn set_photometric_columns(jrow: &mut [f32], n: usize, template: f32, photometric: bool) {
+    let (dg, db) = if photometric {
+        (-template, -1.0)
+    } else {
+        (0.0, 0.0)
+    };
+    jrow[n] = dg;
+    jrow[n + 1] = db;
+}
+
+/// `points` mapped to another pixel grid: position' = (position − origin)·scale.
+fn points_on_grid(
+    points: &[candide::ImagePoint],
+    origin: glam::DVec2,
+    scale: f64,
+    out: &mut Vec<candide::ImagePoint>,
+) {
+    out.clear();
+    out.extend(points.iter().map(|p| candide::ImagePoint {
+        position: (p.position - origin) * scale,
+        depth: p.depth,
+    }));
 }
 
 /// Huber's weight: 1 inside the threshold, threshold/|r| outside.
