@@ -3,7 +3,8 @@
 /// PSNR values are capped here: identical planes would otherwise be +∞.
 pub const PSNR_CAP_DB: f64 = 99.0;
 
-fn psnr_from_sse(sse: f64, count: usize) -> f64 {
+/// PSNR of a sum of squared errors over `count` samples (dB, capped at 99; 99 for none).
+pub fn psnr_from_sse(sse: f64, count: usize) -> f64 {
     if count == 0 {
         return PSNR_CAP_DB;
     }
@@ -28,8 +29,8 @@ pub fn psnr(a: &[u8], b: &[u8]) -> f64 {
     psnr_from_sse(sse, n)
 }
 
-/// PSNR over the pixels where `mask` is non-zero (dB, capped at 99; 99 for an empty mask).
-pub fn psnr_masked(a: &[u8], b: &[u8], mask: &[u8]) -> f64 {
+/// Sum of squared differences over the pixels where `mask` is non-zero, and their count.
+pub fn masked_sse(a: &[u8], b: &[u8], mask: &[u8]) -> (f64, usize) {
     let mut sse = 0.0;
     let mut count = 0usize;
     for ((&x, &y), &m) in a.iter().zip(b).zip(mask) {
@@ -39,5 +40,11 @@ pub fn psnr_masked(a: &[u8], b: &[u8], mask: &[u8]) -> f64 {
             count += 1;
         }
     }
+    (sse, count)
+}
+
+/// PSNR over the pixels where `mask` is non-zero (dB, capped at 99; 99 for an empty mask).
+pub fn psnr_masked(a: &[u8], b: &[u8], mask: &[u8]) -> f64 {
+    let (sse, count) = masked_sse(a, b, mask);
     psnr_from_sse(sse, count)
 }

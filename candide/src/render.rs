@@ -95,6 +95,11 @@ impl Renderer {
         }
     }
 
+    /// Where the chroma samples of the frames it draws sit.
+    pub fn siting(&self) -> ChromaSiting {
+        self.siting
+    }
+
     /// Whether to draw the skirt: two rings of triangles around the mesh outline, behind
     /// the face, that drag the surroundings (hair, ears, neck, the face edge Candide
     /// does not cover) along with the head and fade to the still reference. Without

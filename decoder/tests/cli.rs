@@ -7,6 +7,10 @@ use facecodec_tests::fixture;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
+#[path = "common/mod.rs"]
+mod common;
+use common::packet_ends;
+
 const DECODE: &str = env!("CARGO_BIN_EXE_decode");
 const QCIF_FRAME: usize = 176 * 144 * 3 / 2;
 
@@ -65,9 +69,9 @@ fn help_teaches_with_examples() {
 
 #[test]
 fn stdin_to_stdout_keeps_the_input_format() {
-    let o = run(&[], &stream());
+    let o = run(&["-q"], &stream());
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+    assert!(stderr(&o).is_empty(), "-q: {}", stderr(&o));
     let (header, frames) = y4m_frames(&o.stdout);
     // The clip's own y4m header: size, rate, pixel aspect, chroma siting.
     let clip = std::fs::read(fixture("carphone_clip_qcif.y4m")).unwrap();
@@ -95,6 +99,11 @@ fn png_and_stats_with_reference() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(o.stdout.is_empty(), "--png alone writes no y4m");
+    // The summary on stderr by default, with the figures of the JSON.
+    let e = stderr(&o);
+    assert_eq!(e.lines().count(), 1, "{e}");
+    assert!(e.contains("30 frames") && e.contains("face "), "{e}");
+    assert!(std::fs::read_to_string(&stats).unwrap().ends_with("}\n"));
     let pngs = std::fs::read_dir(d.join("frames")).unwrap().count();
     assert_eq!(pngs, 30);
     let img = image::open(d.join("frames/frame0029.png")).unwrap();
@@ -104,7 +113,14 @@ fn png_and_stats_with_reference() {
     assert_eq!(s["concealed_frames"], 0);
     let face = s["face_psnr_db"].as_f64().unwrap();
     let frame = s["frame_psnr_db"].as_f64().unwrap();
-    assert_eq!(s["quality"]["psnr_frames"], 29, "frames 1..N");
+    assert_eq!(
+        s["quality"]["psnr_frames"], 30,
+        "every frame, frame 0 included"
+    );
+    assert_eq!(
+        s["quality"]["face_psnr_frames"], 30,
+        "a face on every frame"
+    );
     assert!(face > 24.0 && face < 99.0, "face {face}");
     assert!(frame > 20.0 && frame < 99.0, "frame {frame}");
     let expected: serde_json::Value = serde_json::from_slice(
@@ -142,27 +158,36 @@ fn not_a_stream_is_refused_in_one_line() {
 #[test]
 fn truncation_at_many_offsets_is_an_error_or_a_shorter_video() {
     let s = stream();
+    let (header_end, texture_end) = packet_ends(&s);
     let mut offsets: Vec<usize> = (0..40).collect();
     offsets.extend((40..s.len()).step_by(97));
-    offsets.push(s.len() - 1);
+    offsets.extend([header_end, texture_end - 1, texture_end, s.len() - 1]);
     for cut in offsets {
-        let o = run(&[], &s[..cut]);
+        let o = run(&["-q"], &s[..cut]);
         let what = format!("cut at {cut}");
         assert_clean(&o, &what);
-        if cut < 300 {
-            // Inside the signature, header or texture: nothing to show.
-            assert_eq!(o.status.code(), Some(1), "{what}");
-        }
-        if o.status.code() == Some(1) && cut >= 6 {
-            let e = stderr(&o);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{what}: an incomplete stream is exit 1"
+        );
+        let e = stderr(&o);
+        if cut < texture_end {
+            // Before the texture is complete: nothing to show, no video at all.
+            assert!(o.stdout.is_empty(), "{what}");
             assert!(
-                e.contains("truncated") || e.contains("no stream header"),
+                e.contains("nothing to show") || e.contains("no stream header"),
                 "{what}: {e}"
             );
-        }
-        if !o.stdout.is_empty() {
+        } else {
+            // The texture arrived: every frame is shown (the texture where nothing
+            // came after it), and the cut is reported.
             let (_, frames) = y4m_frames(&o.stdout);
-            assert!(frames <= 30, "{what}");
+            assert_eq!(frames, 30, "{what}: {e}");
+            assert!(
+                e.contains("truncated") || e.contains("missing"),
+                "{what}: {e}"
+            );
         }
     }
 }
@@ -190,17 +215,17 @@ fn bit_flips_are_concealed_or_refused_never_a_panic() {
             };
             b[at] ^= 1 << (next() % 8);
         }
-        let o = run(&[], &b);
+        let o = run(&["-q"], &b);
         let what = format!("case {case}");
         assert_clean(&o, &what);
-        if o.status.success() {
+        // Damage in the parameter packets is concealed: the video keeps its length, the
+        // damage is reported and the exit status says so.
+        if case % 2 == 1 && !o.stdout.is_empty() {
             let (_, frames) = y4m_frames(&o.stdout);
-            // Damage in the parameter packets is concealed: the video keeps its length.
-            if case % 2 == 1 {
-                assert_eq!(frames, 30, "{what}: {}", stderr(&o));
-                if !stderr(&o).is_empty() {
-                    concealed_runs += 1;
-                }
+            assert_eq!(frames, 30, "{what}: {}", stderr(&o));
+            if !stderr(&o).is_empty() {
+                assert_eq!(o.status.code(), Some(1), "{what}: damage is exit 1");
+                concealed_runs += 1;
             }
         }
     }
@@ -327,5 +352,208 @@ fn parameters_csv_holds_exactly_the_decoded_values() {
     assert_eq!(
         format!("{checksum:016x}"),
         expected["parameter_checksum"].as_str().unwrap()
+    );
+}
+
+/// The first-hour cases of a new user: what each gives, and that an output file appears
+/// only when there is a frame to write.
+#[test]
+fn cut_streams_show_the_texture_or_say_there_is_nothing_to_show() {
+    let d = temp_dir("cuts");
+    let s = stream();
+    let (header_end, texture_end) = packet_ends(&s);
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let original = std::fs::read(&clip).unwrap();
+    // Cut right after the texture: the texture is shown for every frame.
+    let cut = d.join("after_texture.fcdc");
+    std::fs::write(&cut, &s[..texture_end]).unwrap();
+    let out = d.join("after_texture.y4m");
+    let o = run(&[cut.to_str().unwrap(), "-o", out.to_str().unwrap()], &[]);
+    assert_clean(&o, "cut after the texture");
+    assert_eq!(o.status.code(), Some(1), "incomplete: exit 1");
+    let e = stderr(&o);
+    assert!(e.contains("the reference texture is shown"), "{e}");
+    assert!(!e.contains("last frame repeated"), "{e}");
+    let (_, frames) = y4m_frames(&std::fs::read(&out).unwrap());
+    assert_eq!(frames, 30);
+    let y4m = std::fs::read(&out).unwrap();
+    let at = y4m.iter().position(|&b| b == b'\n').unwrap() + 7;
+    let first = &y4m[at..at + 176 * 144];
+    let orig_at = original.iter().position(|&b| b == b'\n').unwrap() + 7;
+    let p = candide::quality::psnr(first, &original[orig_at..orig_at + 176 * 144]);
+    assert!(p > 25.0, "the texture, not grey: {p:.1} dB against frame 0");
+    // Cut after the header, inside the texture, random bytes, empty input, /dev/null:
+    // no output file, exit 1, one sentence.
+    let random: Vec<u8> = (0..4000u32)
+        .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+        .collect();
+    for (what, bytes, needle) in [
+        ("header only", s[..header_end].to_vec(), "nothing to show"),
+        (
+            "inside the texture",
+            s[..(header_end + texture_end) / 2].to_vec(),
+            "nothing to show",
+        ),
+        ("random bytes", random, "not a facecodec stream"),
+        ("empty", Vec::new(), "no stream header"),
+    ] {
+        let input = d.join("in.fcdc");
+        std::fs::write(&input, &bytes).unwrap();
+        let out = d.join("never.y4m");
+        let o = run(&[input.to_str().unwrap(), "-o", out.to_str().unwrap()], &[]);
+        assert_clean(&o, what);
+        assert_eq!(o.status.code(), Some(1), "{what}");
+        let e = stderr(&o);
+        assert_eq!(e.lines().count(), 1, "{what}: {e}");
+        assert!(e.contains(needle), "{what}: {e}");
+        assert!(!out.exists(), "{what}: no output file");
+    }
+    let out = d.join("never.y4m");
+    let o = run(&["/dev/null", "-o", out.to_str().unwrap()], &[]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(!out.exists(), "/dev/null in: no output file");
+    // Non-regular outputs keep working.
+    for target in ["/dev/null", "-"] {
+        let input = fixture("carphone_clip_qcif.fcdc");
+        let o = run(&[input.to_str().unwrap(), "-o", target, "-q"], &[]);
+        assert!(o.status.success(), "-o {target}: {}", stderr(&o));
+        if target == "-" {
+            assert_eq!(y4m_frames(&o.stdout).1, 30);
+        }
+    }
+}
+
+/// A reference is for measuring: whatever is wrong with it is a warning, the figures
+/// are left out, and the video is decoded in full (exit 0).
+#[test]
+fn a_wrong_reference_is_a_warning_never_a_shorter_video() {
+    let d = temp_dir("references");
+    let input = fixture("carphone_clip_qcif.fcdc");
+    let clip = std::fs::read(fixture("carphone_clip_qcif.y4m")).unwrap();
+    let nl = clip.iter().position(|&b| b == b'\n').unwrap() + 1;
+    let frame = 6 + QCIF_FRAME;
+    // Another video of the same size: flat grey frames.
+    let mut grey = clip[..nl].to_vec();
+    for _ in 0..30 {
+        grey.extend_from_slice(b"FRAME\n");
+        grey.extend(std::iter::repeat_n(128u8, QCIF_FRAME));
+    }
+    let short = clip[..nl + 10 * frame].to_vec();
+    let cif_header = String::from_utf8_lossy(&clip[..nl]).replace("W176 H144", "W352 H288");
+    let mut other_size = cif_header.into_bytes();
+    other_size.extend_from_slice(b"FRAME\n");
+    other_size.extend(std::iter::repeat_n(128u8, 352 * 288 * 3 / 2));
+    for (what, bytes, needle) in [
+        (
+            "another video",
+            grey,
+            "does not look like the encoded video",
+        ),
+        ("shorter", short, "only 10 frames"),
+        ("other size", other_size, "352x288"),
+    ] {
+        let reference = d.join("reference.y4m");
+        std::fs::write(&reference, &bytes).unwrap();
+        let stats = d.join("stats.json");
+        let out = d.join("out.y4m");
+        let o = run(
+            &[
+                input.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--reference",
+                reference.to_str().unwrap(),
+                "--stats",
+                stats.to_str().unwrap(),
+            ],
+            &[],
+        );
+        assert_clean(&o, what);
+        assert_eq!(o.status.code(), Some(0), "{what}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains("warning") && e.contains(needle), "{what}: {e}");
+        assert_eq!(y4m_frames(&std::fs::read(&out).unwrap()).1, 30, "{what}");
+        let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+        assert!(s.get("face_psnr_db").is_none(), "{what}: figures left out");
+    }
+    // A missing reference: the same.
+    let out = d.join("out.y4m");
+    let o = run(
+        &[
+            input.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--reference",
+            "/nonexistent.y4m",
+        ],
+        &[],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cannot open"), "{}", stderr(&o));
+    // A raw reference takes its size from its name (or the stream's), like encode.
+    let raw = d.join("clip_qcif.yuv");
+    let mut bytes = Vec::new();
+    for k in 0..30 {
+        bytes.extend_from_slice(&clip[nl + k * frame + 6..nl + (k + 1) * frame]);
+    }
+    std::fs::write(&raw, &bytes).unwrap();
+    let stats = d.join("raw.json");
+    let o = run(
+        &[
+            input.to_str().unwrap(),
+            "-o",
+            "/dev/null",
+            "--reference",
+            raw.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
+        &[],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("Error("), "sentences, not debug text");
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert!(s["face_psnr_db"].as_f64().unwrap() > 24.0, "{s}");
+}
+
+/// Started in a terminal with nothing piped in, decode says what it waits for; it
+/// refuses to write video to the terminal.
+#[test]
+fn terminals_get_a_hint_and_no_binary() {
+    if !Path::new("/usr/bin/script").exists() {
+        eprintln!("skipped: no script(1) to make a terminal");
+        return;
+    }
+    // stdin and stdout are the terminal `script` makes; the input ends at once.
+    let o = Command::new("/usr/bin/script")
+        .args([
+            "-q",
+            "-e",
+            "-c",
+            &format!("{DECODE} < /dev/tty"),
+            "/dev/null",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("would go to the terminal"), "{text}");
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    let o = Command::new("/usr/bin/script")
+        .args([
+            "-q",
+            "-e",
+            "-c",
+            &format!("timeout 5 {DECODE} -o /dev/null -q"),
+            "/dev/null",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("reading a stream from the terminal"),
+        "{text}"
     );
 }

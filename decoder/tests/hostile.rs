@@ -13,11 +13,13 @@ fn truncation_at_every_offset() {
     let s = std::fs::read(fixture(CLIP_STREAM)).unwrap();
     let full = decode_bytes(&s, 1 << 16);
     assert_eq!(full.frames.len(), 30);
+    let (_, texture_end) = packet_ends(&s);
     for cut in 0..s.len() {
         let d = decode_bytes(&s[..cut], 1 << 16);
         assert!(d.fatal.is_none(), "cut {cut}: {:?}", d.fatal);
-        // The header carries the frame count: once it is in, the video keeps its length.
-        if d.header {
+        // The header carries the frame count: once the texture is in too, the video
+        // keeps its length; before, there is nothing to show.
+        if cut >= texture_end {
             assert_eq!(d.frames.len(), 30, "cut {cut}");
         } else {
             assert!(d.frames.is_empty(), "cut {cut}");
@@ -48,7 +50,7 @@ fn random_bit_flips() {
         seed ^= seed << 17;
         seed
     };
-    let texture_end = 3000.min(s.len());
+    let (_, texture_end) = packet_ends(&s);
     let mut reported = 0;
     for case in 0..600 {
         let mut b = s.clone();
@@ -118,7 +120,18 @@ fn forged_but_well_formed_streams_render_without_panicking() {
         let start = std::time::Instant::now();
         let d = decode_bytes(&bytes, 1 << 16);
         assert!(d.fatal.is_none(), "{what}: {:?}", d.fatal);
-        assert_eq!(d.frames.len(), 4, "{what}: {:?}", d.notices);
+        // Frames render (on grey: these streams carry no texture) unless the protocol
+        // refused every value, and then there is nothing to show.
+        let refused = d
+            .notices
+            .iter()
+            .filter(|n| matches!(n, Notice::Damaged(m) if m.contains("out of range")))
+            .count();
+        if refused < 4 {
+            assert_eq!(d.frames.len(), 4, "{what}: {:?}", d.notices);
+        } else {
+            assert!(d.frames.is_empty(), "{what}: {:?}", d.notices);
+        }
         assert!(start.elapsed().as_secs_f64() < 5.0, "{what}: too slow");
         for f in &d.frames {
             assert_eq!((f.width(), f.height()), (64, 48));

@@ -9,7 +9,7 @@
 //! ```
 //!
 //! which re-encodes `tests/fixtures/carphone_clip_qcif.y4m` at 1000 bit/s with its committed
-//! calibration (library pipeline, same as `encode --calibration`) and rewrites
+//! calibration (library encoder, same as `encode --calibration`) and rewrites
 //! `carphone_clip_qcif.fcdc`, `.expected.json` and `.decoded.y4m`.
 
 mod common;
@@ -17,7 +17,7 @@ mod common;
 use candide::quality::psnr;
 use common::*;
 use facecodec_decoder::parameter_checksum;
-use facecodec_tests::video::{read_y4m, write_y4m, VideoInfo};
+use facecodec_video::{read_all, FrameSink, Y4mSink};
 use serde::{Deserialize, Serialize};
 
 const STORED: [usize; 3] = [0, 15, 29];
@@ -51,14 +51,13 @@ fn regenerate() {
         serde_json::to_string_pretty(&expected).unwrap() + "\n",
     )
     .unwrap();
-    let (info, _) = read_y4m(std::fs::File::open(fixture(CLIP)).unwrap()).unwrap();
-    let info = VideoInfo { ..info };
-    write_y4m(
-        std::fs::File::create(fixture(CLIP_FRAMES)).unwrap(),
-        &info,
-        STORED.iter().map(|&k| &decoded.frames[k]),
-    )
-    .unwrap();
+    let (format, _) = read_all(fixture(CLIP)).unwrap();
+    let file = std::fs::File::create(fixture(CLIP_FRAMES)).unwrap();
+    let mut sink = Y4mSink::new(std::io::BufWriter::new(file), &format).unwrap();
+    for (n, &k) in STORED.iter().enumerate() {
+        sink.write_frame(n as u64, &decoded.frames[k]).unwrap();
+    }
+    sink.flush().unwrap();
     eprintln!("regenerated {CLIP_STREAM}, {CLIP_EXPECTED}, {CLIP_FRAMES}");
 }
 
@@ -87,7 +86,7 @@ fn committed_stream_decodes_to_the_committed_parameters_and_frames() {
             parameter_checksum(d.values.iter().map(Vec::as_slice))
         );
         assert_eq!(sum, expected.parameter_checksum, "chunk {chunk}");
-        let (_, stored) = read_y4m(std::fs::File::open(fixture(CLIP_FRAMES)).unwrap()).unwrap();
+        let (_, stored) = read_all(fixture(CLIP_FRAMES)).unwrap();
         assert_eq!(stored.len(), expected.stored_frames.len());
         for (s, &k) in stored.iter().zip(&expected.stored_frames) {
             let f = &d.frames[k];

@@ -1,13 +1,16 @@
-//! Round trip through the library API: the committed clip → EncodeSession → bytes →
-//! StreamDecoder → Decoder → frames.
+//! Round trip through the library API, no binary: the committed clip → Encoder →
+//! packets → Decoder → frames.
 
 mod common;
 
 use candide::quality::{psnr, psnr_masked};
 use candide::Model;
 use common::*;
-use facecodec_decoder::metrics::QualityMeter;
-use facecodec_facemesh::FrameFormat;
+use facecodec_encoder::calibration::{Calibration, MeshCalibrator, ReinitOptions};
+use facecodec_encoder::{
+    Encoder, EncoderConfig, EncoderOutput, Notice as EncoderNotice, PacketKind,
+};
+use facecodec_quality::QualityMeter;
 
 #[test]
 fn decoder_shows_exactly_what_the_encoder_predicted() {
@@ -53,10 +56,10 @@ fn decoded_frames_follow_the_face_better_than_the_reference_frame() {
     // Frame 0 is the reference texture (JPEG q30): close to the original everywhere.
     let p0 = psnr(&decoded.frames[0].y.data, &original[0].y.data);
     assert!(p0 > 28.0, "frame 0 PSNR {p0:.2}");
-    let mut meter =
-        QualityMeter::new(FrameFormat::new(128.0 / 117.0, candide::ChromaSiting::Left)).unwrap();
-    let mut hold =
-        QualityMeter::new(FrameFormat::new(128.0 / 117.0, candide::ChromaSiting::Left)).unwrap();
+    let format = facecodec_video::read_all(fixture(CLIP)).unwrap().0;
+    assert_eq!(format.pixel_aspect, (128, 117));
+    let mut meter = QualityMeter::new(&format).unwrap();
+    let mut hold = QualityMeter::new(&format).unwrap();
     for (k, (d, o)) in decoded.frames.iter().zip(&original).enumerate() {
         meter.add(k as u64, d, o).unwrap();
         hold.add(k as u64, &decoded.frames[0], o).unwrap();
@@ -67,7 +70,8 @@ fn decoded_frames_follow_the_face_better_than_the_reference_frame() {
         "face {qf:.2} dB (holding frame 0: {hf:.2}), frame {:.2} dB ({:.2})",
         q.frame_psnr_db, h.frame_psnr_db
     );
-    assert_eq!(q.psnr_frames, 29);
+    // Every frame counts, frame 0 included (DEVELOPERS.md: the face PSNR rule).
+    assert_eq!(q.psnr_frames, 30);
     assert!(
         qf > hf + 0.5,
         "animating the model must beat a still picture in the face"
@@ -81,60 +85,93 @@ fn decoded_frames_follow_the_face_better_than_the_reference_frame() {
     let _ = Model::candide3();
 }
 
-/// A recalibration mid-stream (what `encode` does after tracking loss): frame 15 becomes
-/// the new reference with its own fit; the decoder switches texture and geometry there.
-#[test]
-fn recalibration_switches_texture_and_geometry() {
-    use facecodec_decoder::Notice;
-    use facecodec_encoder::calibration::{Calibration, Calibrator, MeshCalibrator};
-    use facecodec_encoder::pipeline::{EncodeSession, EncodeSettings, SessionSetup};
+/// Encodes the clip with a re-fit requested before frame 15 (what tracking loss
+/// triggers): the encoder's state machine decides whether frame 15 becomes a new
+/// reference texture (`options`), and the decoder follows.
+fn encode_with_recalibration(options: ReinitOptions) -> (Encoded, Vec<EncoderNotice>) {
     let model = Model::candide3();
     let frames = clip_frames();
     let cal = Calibration::read(&fixture(CLIP_CALIBRATION), &model).unwrap();
-    let format = facecodec_encoder::source::VideoFormat {
-        width: 176,
-        height: 144,
-        fps: (30000, 1001),
-        pixel_aspect: (128, 117),
-        siting: candide::ChromaSiting::Left,
+    let format = facecodec_video::read_all(fixture(CLIP)).unwrap().0;
+    let mut config = EncoderConfig::new(format);
+    config.calibration = Some(cal);
+    config.frame_count = Some(30);
+    config.reinit = ReinitOptions {
+        min_gap_frames: 1,
+        ..options
     };
-    let mut calibrator = MeshCalibrator::for_video(model.clone(), &format).unwrap();
-    let at15 = calibrator.calibrate(&frames[15]).unwrap().unwrap();
-    assert!(facecodec_encoder::pipeline::same_camera(
-        &at15.camera,
-        &cal.camera
-    ));
-    let (mut session, mut bytes) = EncodeSession::new(
-        SessionSetup {
-            model: model.clone(),
-            format,
-            camera: cal.camera,
-            calibration: cal.state.clone(),
-            frame_count: Some(30),
-        },
-        EncodeSettings::default(),
-    )
-    .unwrap();
-    session.keep_reconstructed(true);
+    let calibrator = MeshCalibrator::for_video(model.clone(), &format).unwrap();
+    let mut encoder = Encoder::with_calibrator(model, config, Box::new(calibrator)).unwrap();
+    encoder.keep_reconstructed(true);
+    let mut packets = Vec::new();
+    let mut notices = Vec::new();
+    let mut take = |encoder: &mut Encoder| {
+        while let Some(o) = encoder.receive() {
+            match o {
+                EncoderOutput::Packet(p) => packets.push(p),
+                EncoderOutput::Notice(n) => notices.push(n),
+                EncoderOutput::Frame(_) => {}
+            }
+        }
+    };
     for (k, f) in frames.iter().enumerate() {
         if k == 15 {
-            bytes.extend(session.recalibrate(f, &at15.state).unwrap());
+            encoder.request_recalibration();
         }
-        bytes.extend(session.push_frame(f).unwrap().bytes);
+        encoder.send_frame(f.clone()).unwrap();
+        take(&mut encoder);
     }
-    let (tail, stats) = session.finish().unwrap();
-    bytes.extend(tail);
-    assert_eq!(stats.recalibrations, 1);
+    let stats = encoder.flush().unwrap();
+    take(&mut encoder);
+    let mut bytes = facecodec_protocol::stream::signature().to_vec();
+    for p in &packets {
+        bytes.extend(&p.data);
+    }
+    let reconstructed = encoder.take_reconstructed();
+    (
+        Encoded {
+            bytes,
+            stats,
+            reconstructed,
+            packets,
+        },
+        notices,
+    )
+}
+
+/// Frame 15 becomes the new reference with its own fit (the options make any pose
+/// change need a new texture); the decoder switches texture and geometry there.
+#[test]
+fn recalibration_switches_texture_and_geometry() {
+    use facecodec_decoder::Notice;
+    let frames = clip_frames();
+    let always_texture = ReinitOptions {
+        max_rotation_deg: 0.0,
+        max_shift: 0.0,
+        max_scale_change: 0.0,
+        ..ReinitOptions::default()
+    };
+    let (encoded, notices) = encode_with_recalibration(always_texture);
+    let stats = &encoded.stats;
     assert!(
-        stats.texture_bytes > 4000,
-        "two textures: {}",
-        stats.texture_bytes
+        notices.contains(&EncoderNotice::Recalibrated {
+            frame: 15,
+            new_texture: true
+        }),
+        "{notices:?}"
+    );
+    assert_eq!(stats.recalibrations, 1);
+    assert_eq!(stats.recalibration_textures, 1);
+    assert!(
+        stats.recalibration_texture_bytes > 1000 && stats.texture_bytes > 1000,
+        "two textures: {stats:?}"
     );
     assert_eq!(
-        (stats.header_bytes + stats.texture_bytes) * 8 + stats.parameter_bits,
-        bytes.len() as u64 * 8
+        (stats.header_bytes + stats.texture_bytes + stats.recalibration_texture_bytes) * 8
+            + stats.parameter_bits,
+        encoded.bytes.len() as u64 * 8
     );
-    let d = decode_bytes(&bytes, 1000);
+    let d = decode_bytes(&encoded.bytes, 1000);
     assert!(d.fatal.is_none(), "{:?}", d.fatal);
     assert_eq!(d.frames.len(), 30);
     assert!(
@@ -142,9 +179,8 @@ fn recalibration_switches_texture_and_geometry() {
         "{:?}",
         d.notices
     );
-    let recon = session.take_reconstructed();
-    assert_eq!(recon.len(), 30);
-    for ((n, r), v) in recon.iter().zip(&d.values) {
+    assert_eq!(encoded.reconstructed.len(), 30);
+    for ((n, r), v) in encoded.reconstructed.iter().zip(&d.values) {
         assert_eq!(r, v, "frame {n}");
     }
     // Frame 15 is the new texture drawn at (about) its own calibration.
@@ -154,4 +190,42 @@ fn recalibration_switches_texture_and_geometry() {
         p15 > 28.0 && p15 > p14 + 2.0,
         "frame 15: {p15:.2} dB (frame 14: {p14:.2})"
     );
+}
+
+/// A re-fit close to the reference pose keeps the reference texture: only the
+/// Recalibration packet is sent, and the decoder renders the same as the encoder.
+#[test]
+fn recalibration_near_the_reference_pose_keeps_the_texture() {
+    use facecodec_decoder::Notice;
+    let keep_texture = ReinitOptions {
+        max_rotation_deg: 90.0,
+        max_shift: 10.0,
+        max_scale_change: 1.0,
+        ..ReinitOptions::default()
+    };
+    let (encoded, notices) = encode_with_recalibration(keep_texture);
+    assert!(
+        notices.contains(&EncoderNotice::Recalibrated {
+            frame: 15,
+            new_texture: false
+        }),
+        "{notices:?}"
+    );
+    let stats = &encoded.stats;
+    assert_eq!(stats.recalibrations, 1);
+    assert_eq!(stats.recalibration_textures, 0);
+    assert_eq!(stats.recalibration_texture_bytes, 0);
+    let textures = encoded
+        .packets
+        .iter()
+        .filter(|p| p.kind == PacketKind::ReferenceTexture)
+        .count();
+    assert_eq!(textures, 1, "the start-up texture only");
+    let d = decode_bytes(&encoded.bytes, 1000);
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.frames.len(), 30);
+    assert!(d.notices.contains(&Notice::Recalibrated { frame: 15 }));
+    for ((n, r), v) in encoded.reconstructed.iter().zip(&d.values) {
+        assert_eq!(r, v, "frame {n}");
+    }
 }

@@ -5,11 +5,9 @@ mod common;
 
 use candide::Model;
 use common::decode_bytes;
-use facecodec_decoder::metrics::QualityMeter;
-use facecodec_encoder::calibration::{Calibrator, MeshCalibrator};
-use facecodec_encoder::pipeline::{EncodeSession, EncodeSettings, SessionSetup};
-use facecodec_encoder::source::{FrameSource, RawOptions};
-use facecodec_facemesh::FrameFormat;
+use facecodec_encoder::{Encoder, EncoderConfig};
+use facecodec_quality::QualityMeter;
+use facecodec_video::read_all;
 
 #[test]
 #[ignore = "needs ../shared"]
@@ -17,37 +15,26 @@ fn carphone_at_300_and_2000_bit_per_second() {
     let Some(path) = facecodec_tests::shared_sequence("carphone_qcif.y4m") else {
         panic!("../shared/data/sequences/carphone_qcif.y4m is missing (set FACECODEC_SHARED)");
     };
-    let path = path.to_str().unwrap().to_string();
-    let frames: Vec<_> = FrameSource::open(&path, RawOptions::default())
-        .unwrap()
-        .map(|f| f.unwrap())
-        .collect();
-    let source = FrameSource::open(&path, RawOptions::default()).unwrap();
-    let format = source.format();
+    let (format, frames) = read_all(&path).unwrap();
     let model = Model::candide3();
-    let mut calibrator = MeshCalibrator::for_video(model.clone(), &format).unwrap();
-    let cal = calibrator.calibrate(&frames[0]).unwrap().unwrap();
     let mut face = Vec::new();
     for rate in [300.0, 2000.0] {
-        let (mut session, mut bytes) = EncodeSession::new(
-            SessionSetup {
-                model: model.clone(),
-                format,
-                camera: cal.camera,
-                calibration: cal.state.clone(),
-                frame_count: source.frame_count(),
-            },
-            EncodeSettings {
-                bitrate_bps: rate,
-                ..EncodeSettings::default()
-            },
-        )
-        .unwrap();
+        // The whole library pipeline: automatic calibration on the first frame.
+        let mut config = EncoderConfig::new(format);
+        config.bitrate_bps = rate;
+        config.frame_count = Some(frames.len() as u64);
+        let mut encoder = Encoder::new(model.clone(), config).unwrap();
+        let mut bytes = facecodec_protocol::stream::signature().to_vec();
         for f in &frames {
-            bytes.extend(session.push_frame(f).unwrap().bytes);
+            encoder.send_frame(f.clone()).unwrap();
+            while let Some(p) = encoder.receive_packet() {
+                bytes.extend(p.data);
+            }
         }
-        let (tail, stats) = session.finish().unwrap();
-        bytes.extend(tail);
+        let stats = encoder.flush().unwrap();
+        while let Some(p) = encoder.receive_packet() {
+            bytes.extend(p.data);
+        }
         assert_eq!(stats.frames, 120);
         assert_eq!(stats.window_violations, 0, "{rate}: {stats:?}");
         assert!(
@@ -61,7 +48,7 @@ fn carphone_at_300_and_2000_bit_per_second() {
         );
         let d = decode_bytes(&bytes, 4096);
         assert_eq!(d.frames.len(), 120);
-        let mut meter = QualityMeter::new(FrameFormat::new(128.0 / 117.0, format.siting)).unwrap();
+        let mut meter = QualityMeter::new(&format).unwrap();
         for (k, (a, b)) in d.frames.iter().zip(&frames).enumerate() {
             meter.add(k as u64, a, b).unwrap();
         }

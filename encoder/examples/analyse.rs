@@ -8,15 +8,13 @@
 //!   cargo run --release -p facecodec-encoder --example analyse -- synth.y4m --truth synth.json
 
 use candide::synthetic::GroundTruth;
-use candide::{Auv, FaceState, Mask, Model, Renderer, ShapedFace};
-use facecodec_encoder::analysis::{
-    estimator, parameters_csv, AnalysisSetup, EstimatorKind, FrameAnalysis,
-};
-use facecodec_encoder::calibration::{Calibration, Calibrator, CalibratorOptions, MeshCalibrator};
-use facecodec_facemesh::{face_oval_mask, FaceTracker, FrameFormat, TrackerOptions};
-use facecodec_tests::draw::{contact_sheet, mesh_overlay};
-use facecodec_tests::video::read_y4m;
-use glam::DVec2;
+use candide::{Auv, FaceState, Mask, Model, ShapedFace};
+use facecodec_encoder::analysis::{estimator, AnalysisSetup, EstimatorKind, FrameAnalysis};
+use facecodec_encoder::calibration::{Calibration, Calibrator, MeshCalibrator};
+use facecodec_quality::QualityMeter;
+use facecodec_synthesis::{parameter_vector, Synthesizer};
+use facecodec_video::draw::{contact_sheet, mesh_overlay, upscale};
+use facecodec_video::rgb::to_rgb;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -82,7 +80,7 @@ fn main() {
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = parse_args()?;
     let model = Model::candide3();
-    let (info, frames) = read_y4m(std::fs::File::open(&args.input)?)?;
+    let (info, frames) = facecodec_video::read_all(&args.input)?;
     let truth: Option<GroundTruth> = match &args.truth {
         Some(p) => Some(serde_json::from_slice(&std::fs::read(p)?)?),
         None => None,
@@ -95,13 +93,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         (None, None) => {
             // Automatic calibration on frame 0 (face detector + mesh + fit).
-            let mut calibrator = MeshCalibrator::new(
-                model.clone(),
-                CalibratorOptions {
-                    format: FrameFormat::new(info.pixel_aspect_f64(), info.siting),
-                    ..CalibratorOptions::default()
-                },
-            )?;
+            let mut calibrator = MeshCalibrator::for_video(model.clone(), &info)?;
             let c = calibrator
                 .calibrate(frames.first().ok_or("empty sequence")?)?
                 .ok_or("no face found in frame 0")?;
@@ -111,25 +103,6 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             );
             (c.camera, c.state)
         }
-    };
-    // The face region of the quality figures: the filled face oval of the 468-point
-    // mesh on each original frame (independent of the tracker).
-    let face_masks: Option<Vec<Vec<u8>>> = if truth.is_none() {
-        let mut tracker = FaceTracker::new(TrackerOptions {
-            format: FrameFormat::new(info.pixel_aspect_f64(), info.siting),
-            ..TrackerOptions::default()
-        })?;
-        let mut masks = Vec::with_capacity(frames.len());
-        let mut last = vec![0u8; info.width * info.height];
-        for f in &frames {
-            if let Some(face) = tracker.track(f)? {
-                last = face_oval_mask(&face.landmarks, info.width, info.height);
-            }
-            masks.push(last.clone());
-        }
-        Some(masks)
-    } else {
-        None
     };
     let reference = frames.first().ok_or("empty sequence")?.clone();
     let setup = AnalysisSetup {
@@ -163,79 +136,76 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         report_truth_errors(&model, &results, t, &args.units);
     }
 
-    // Re-synthesis: texture = frame 0, the estimated parameters, against the input.
+    // Re-synthesis: texture = frame 0, the estimated parameters, against the input; the
+    // face region is the project's one (QualityMeter), with real sequences only.
+    let header = facecodec_encoder::build_header(
+        &model,
+        &facecodec_encoder::EncoderConfig {
+            units: args.units.clone(),
+            ..facecodec_encoder::EncoderConfig::new(info)
+        },
+        &camera,
+        &calibration,
+    )?;
+    let mut synth = Synthesizer::new(model.clone(), &header)?;
+    synth.set_reference(reference.clone(), &calibration)?;
     let face = ShapedFace::new(&model, &calibration.shape)?;
-    let source: Vec<DVec2> = face.project_positions(&camera, &calibration)?;
-    let mut renderer = Renderer::new(&model, info.width, info.height, info.siting);
-    let mut out = reference.clone();
     let mut mask = Mask::new(info.width, info.height);
-    let (mut frame_psnr, mut face_psnr, mut hold_psnr, mut hold_face) = (0.0, 0.0, 0.0, 0.0);
-    let (mut oval_psnr, mut hold_oval) = (0.0, 0.0);
+    let mut meter = if truth.is_none() {
+        QualityMeter::new(&info)?
+    } else {
+        QualityMeter::frame_only()
+    };
+    let (mut candide_psnr, mut candide_hold) = (0.0, 0.0);
     let mut sheet_rows = Vec::new();
     let sheet_frames = [0, frames.len() / 2, frames.len() - 1];
     for (k, (f, r)) in frames.iter().zip(&results).enumerate() {
         let target = face.project_state(&camera, &r.state)?;
-        renderer.render(&reference, &source, &target, &mut out, Some(&mut mask))?;
+        let out = synth.render_state(&r.state, Some(&mut mask))?;
         if let Some(dir) = &args.overlay {
             std::fs::create_dir_all(dir)?;
-            mesh_overlay(f, &model, &target, 2).save(dir.join(format!("frame{k:04}.png")))?;
+            mesh_overlay(f, info.siting, &model, &target, 2)
+                .save(dir.join(format!("frame{k:04}.png")))?;
         }
         if sheet_frames.contains(&k) {
             sheet_rows.push((
-                mesh_overlay(f, &model, &target, 2),
-                facecodec_tests::draw::frame_to_rgb(&out),
+                mesh_overlay(f, info.siting, &model, &target, 2),
+                upscale(&to_rgb(&out, info.siting), 2),
             ));
         }
-        if k == 0 {
-            continue; // frame 0 is the texture itself
-        }
-        frame_psnr += candide::quality::psnr(&out.y.data, &f.y.data);
-        face_psnr += candide::quality::psnr_masked(&out.y.data, &f.y.data, &mask.data);
-        hold_psnr += candide::quality::psnr(&reference.y.data, &f.y.data);
-        hold_face += candide::quality::psnr_masked(&reference.y.data, &f.y.data, &mask.data);
-        if let Some(masks) = &face_masks {
-            oval_psnr += candide::quality::psnr_masked(&out.y.data, &f.y.data, &masks[k]);
-            hold_oval += candide::quality::psnr_masked(&reference.y.data, &f.y.data, &masks[k]);
-        }
+        meter.add(k as u64, &out, f)?;
+        candide_psnr += candide::quality::psnr_masked(&out.y.data, &f.y.data, &mask.data);
+        candide_hold += candide::quality::psnr_masked(&reference.y.data, &f.y.data, &mask.data);
     }
-    let n = (frames.len() - 1).max(1) as f64;
+    let n = frames.len().max(1) as f64;
+    let q = meter.summary();
     println!(
-        "re-synthesis Y-PSNR (frames 1..N): whole frame {:.2} dB, Candide mask {:.2} dB; repeating frame 0: {:.2} / {:.2} dB",
-        frame_psnr / n,
-        face_psnr / n,
-        hold_psnr / n,
-        hold_face / n
+        "re-synthesis Y-PSNR (all frames): whole frame {:.2} dB, Candide mask {:.2} dB; repeating frame 0: {:.2} / {:.2} dB",
+        q.frame_psnr_db,
+        candide_psnr / n,
+        q.hold_frame_psnr_db,
+        candide_hold / n
     );
-    if face_masks.is_some() {
+    if let (Some(face), Some(hold)) = (q.face_psnr_db, q.hold_face_psnr_db) {
         println!(
-            "FACE-REGION Y-PSNR (468-mesh face oval on the original, frames 1..N, capped 99): re-synthesis {:.2} dB, repeating frame 0 {:.2} dB",
-            oval_psnr / n,
-            hold_oval / n
+            "FACE-REGION Y-PSNR (468-mesh face oval on the original, {} frames with a face, capped 99): re-synthesis {face:.2} dB, repeating frame 0 {hold:.2} dB",
+            q.face_psnr_frames
         );
     }
-    let rows: Vec<_> = results
-        .iter()
-        .map(|r| r.parameters(&model, &args.units))
-        .collect();
     if let Some(csv) = &args.csv {
-        std::fs::write(csv, parameters_csv(&rows, &args.units))?;
+        // The columns of `encode --parameters` (radians, pels, AU values).
+        let mut text = facecodec_protocol::parameters_csv_header(&args.units);
+        for (k, r) in results.iter().enumerate() {
+            let x = parameter_vector(&model, &r.state, &args.units);
+            text.push_str(&facecodec_protocol::parameters_csv_row(k as u64, &x));
+        }
+        std::fs::write(csv, text)?;
     }
     if let Some(json) = &args.json {
-        std::fs::write(json, serde_json::to_vec_pretty(&rows)?)?;
+        std::fs::write(json, serde_json::to_vec_pretty(&results)?)?;
     }
     if let Some(sheet) = &args.sheet {
         let (a, b): (Vec<_>, Vec<_>) = sheet_rows.into_iter().unzip();
-        let b = b
-            .into_iter()
-            .map(|i| {
-                image::imageops::resize(
-                    &i,
-                    i.width() * 2,
-                    i.height() * 2,
-                    image::imageops::FilterType::Triangle,
-                )
-            })
-            .collect();
         contact_sheet(&[a, b]).save(sheet)?;
     }
     Ok(())

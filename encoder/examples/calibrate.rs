@@ -10,11 +10,11 @@
 
 use candide::{Frame, Model};
 use facecodec_encoder::calibration::{
-    fit::target, Calibrator, CalibratorOptions, FitSettings, MeshCalibrator, MAPPING,
+    target, Calibrator, CalibratorOptions, FitSettings, MeshCalibrator, MAPPING,
 };
-use facecodec_facemesh::{topology, FrameFormat};
-use facecodec_tests::draw::{draw_line, frame_to_rgb, mesh_overlay};
-use facecodec_tests::video::read_y4m;
+use facecodec_facemesh::topology;
+use facecodec_video::draw::{draw_line, mesh_overlay};
+use facecodec_video::rgb::to_rgb;
 use glam::{DVec2, DVec3};
 use image::{Rgb, RgbImage};
 use std::path::PathBuf;
@@ -81,8 +81,8 @@ fn main() {
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = parse_args()?;
-    let (info, frames) = read_y4m(std::fs::File::open(&args.input)?)?;
-    let format = FrameFormat::new(info.pixel_aspect_f64(), info.siting);
+    let (info, frames) = facecodec_video::read_all(&args.input)?;
+    let format = info;
     let model = Model::candide3();
     let start = Instant::now();
     let mut calibrator = MeshCalibrator::new(
@@ -98,7 +98,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         args.input.display(),
         info.width,
         info.height,
-        format.pixel_aspect,
+        format.pixel_aspect_f64(),
         info.siting,
         start.elapsed().as_secs_f64() * 1e3
     );
@@ -178,7 +178,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             .map(|(d, v, near)| format!("v{v} {d:.1}% (nearest lm {near})"))
             .collect();
         println!("  worst: {}", worst.join(", "));
-        let mut img = mesh_overlay(frame, &model, &points, zoom);
+        let mut img = mesh_overlay(frame, info.siting, &model, &points, zoom);
         let z = zoom as f64;
         let at = |p: DVec2| ((p.x + 0.5) * z - 0.5, (p.y + 0.5) * z - 0.5);
         for m in MAPPING {
@@ -196,7 +196,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         img.save(format!("{stem}.png"))?;
         // The face alone, larger, to judge the fit.
         let face_zoom = (600 / (e.iod_px * 4.0).max(1.0) as u32).clamp(2, 10);
-        let mut face = mesh_overlay(frame, &model, &points, face_zoom);
+        let mut face = mesh_overlay(frame, info.siting, &model, &points, face_zoom);
         let fz = face_zoom as f64;
         let fat = |p: DVec2| ((p.x + 0.5) * fz - 0.5, (p.y + 0.5) * fz - 0.5);
         for m in MAPPING {
@@ -313,7 +313,7 @@ fn labels(
     let y0 = (lo.y - margin).max(0.0) as u32;
     let x1 = ((hi.x + margin) as u32).min(frame.width() as u32);
     let y1 = ((hi.y + margin) as u32).min(frame.height() as u32);
-    let rgb = frame_to_rgb(frame);
+    let rgb = to_rgb(frame, candide::ChromaSiting::Center);
     let crop = image::imageops::crop_imm(
         &rgb,
         x0,

@@ -1,9 +1,10 @@
-//! The one error type of the encoder crate: frame sources, calibration, analysis and
-//! the encode session all report through it (one line each, meant for users).
+//! The one error type of the encoder crate: calibration, analysis and the encoder itself
+//! report through it (one sentence each, meant for users).
 
 use std::io;
 
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum EncoderError {
     #[error("model: {0}")]
     Model(#[from] candide::CandideError),
@@ -17,40 +18,6 @@ pub enum EncoderError {
     #[error("{0}")]
     Io(#[from] io::Error),
 
-    // Frame sources.
-    #[error("y4m: {0}")]
-    Y4m(String),
-    #[error(
-        "cannot tell the frame size of raw input {name}: pass --size WxH (e.g. --size 176x144) \
-         or put qcif, cif or WxH in the file name"
-    )]
-    NoSize { name: String },
-    #[error(
-        "raw input {name} is {len} bytes, not a whole number of {width}x{height} 4:2:0 frames \
-         ({frame} bytes each): check --size"
-    )]
-    PartialFile {
-        name: String,
-        len: u64,
-        width: usize,
-        height: usize,
-        frame: usize,
-    },
-    #[error("raw input ends inside frame {index}: {got} of {frame} bytes ({width}x{height} 4:2:0); check --size")]
-    PartialFrame {
-        index: u64,
-        got: usize,
-        frame: usize,
-        width: usize,
-        height: usize,
-    },
-    #[error("unknown input format {name}: expected a .y4m or raw 4:2:0 .yuv file (raw input needs --size WxH)")]
-    UnknownFormat { name: String },
-    #[error("bad frame size {0}: expected WxH with 2 <= W, H <= 16384, e.g. 176x144, qcif or cif")]
-    BadSize(String),
-    #[error("bad frame rate {0}: expected a positive number such as 30, 29.97 or 30000/1001")]
-    BadRate(String),
-
     // Calibration.
     #[error("face mesh: {0}")]
     FaceMesh(#[from] facecodec_facemesh::FaceMeshError),
@@ -62,8 +29,16 @@ pub enum EncoderError {
     Json(#[from] serde_json::Error),
     #[error("calibration was made for model {found}, this is {expected}")]
     ModelMismatch { expected: String, found: String },
+    #[error(
+        "the calibration was made on {}x{} frames, the input is {}x{}",
+        calibrated.0, calibrated.1, input.0, input.1
+    )]
+    CalibrationSize {
+        calibrated: (usize, usize),
+        input: (usize, usize),
+    },
 
-    // Encode session.
+    // The encoder.
     #[error("stream: {0}")]
     Protocol(#[from] facecodec_protocol::ProtocolError),
     #[error("frame {index} is {got_w}x{got_h}, the stream is {w}x{h}")]
@@ -74,6 +49,20 @@ pub enum EncoderError {
         w: usize,
         h: usize,
     },
+    #[error(
+        "bit rate {bps} bit/s cannot be met: the encoder holds rates from {min} to {max} bit/s \
+         (designed for 300-2000)"
+    )]
+    Bitrate { bps: f64, min: f64, max: f64 },
     #[error("bad settings: {0}")]
     Settings(String),
+    #[error("a frame was sent after the end of the stream (flush)")]
+    Finished,
+    #[error("no frames in the input")]
+    NoFrames,
+    #[error(
+        "no face found in any of the {frames} frames: the encoder needs a frontal face (or a \
+         calibration made earlier)"
+    )]
+    NoFace { frames: u64 },
 }

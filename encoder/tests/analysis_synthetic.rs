@@ -2,10 +2,10 @@
 
 use candide::synthetic::SyntheticConfig;
 use candide::{Auv, Frame, Model};
-use facecodec_encoder::analysis::dense::{DenseEstimator, DenseOptions};
 use facecodec_encoder::analysis::{
     estimator, AnalysisSetup, EstimatorKind, FrameAnalysis, MotionEstimator, TrackingEvent,
 };
+use facecodec_encoder::analysis::{DenseEstimator, DenseOptions};
 use facecodec_tests::synth::{generate, SyntheticSequence};
 
 /// The acceptance sequence: the generator's defaults (90 QCIF frames, 4x supersampled,

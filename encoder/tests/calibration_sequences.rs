@@ -5,9 +5,8 @@ use facecodec_encoder::calibration::{
     Calibration, CalibrationEvent, CalibrationMachine, Calibrator, CalibratorOptions,
     MeshCalibrator, ReinitOptions,
 };
-use facecodec_facemesh::FrameFormat;
 use facecodec_tests::shared_sequence;
-use facecodec_tests::video::read_y4m;
+use facecodec_video::{read_all, VideoFormat};
 
 const SEQUENCES: [&str; 4] = [
     "carphone_qcif.y4m",
@@ -16,18 +15,13 @@ const SEQUENCES: [&str; 4] = [
     "grid_bbaf2n.y4m",
 ];
 
-fn load(name: &str) -> (FrameFormat, Vec<Frame>) {
+fn load(name: &str) -> (VideoFormat, Vec<Frame>) {
     let path = shared_sequence(name)
         .unwrap_or_else(|| panic!("{name} not found: this test needs ../shared"));
-    let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let (info, frames) = read_y4m(file).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    (
-        FrameFormat::new(info.pixel_aspect_f64(), info.siting),
-        frames,
-    )
+    read_all(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn calibrator(format: FrameFormat) -> MeshCalibrator {
+fn calibrator(format: VideoFormat) -> MeshCalibrator {
     MeshCalibrator::new(
         Model::candide3(),
         CalibratorOptions {
@@ -115,6 +109,7 @@ fn spliced_blank_frames_make_the_machine_wait_redetect_and_resume() {
             CalibrationEvent::Tracking { .. } => "track".to_string(),
             CalibrationEvent::Lost { .. } => "lost".to_string(),
             CalibrationEvent::Searching { .. } => "search".to_string(),
+            CalibrationEvent::Recovered { .. } => "recovered".to_string(),
             CalibrationEvent::Recalibrated { needs_texture, .. } => {
                 format!("recalibrated(texture={needs_texture})")
             }

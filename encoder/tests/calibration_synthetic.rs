@@ -4,8 +4,8 @@
 use candide::synthetic::SyntheticConfig;
 use candide::{Auv, FaceState, Frame, Model, ShapedFace};
 use facecodec_encoder::calibration::{
-    Calibration, CalibrationError, CalibrationEvent, CalibrationMachine, Calibrator,
-    CalibratorOptions, MeshCalibrator, ReinitOptions, MAPPING,
+    Calibration, CalibrationEvent, CalibrationMachine, Calibrator, CalibratorOptions,
+    MeshCalibrator, ReinitOptions, MAPPING,
 };
 use facecodec_facemesh::face_oval_mask;
 use facecodec_tests::synth::{generate, SyntheticSequence};
@@ -76,7 +76,7 @@ fn jaw_vertex_distance(model: &Model, c: &Calibration, landmarks: &[glam::DVec3]
         .iter()
         .filter(|m| moved.contains(&m.vertex))
         .filter_map(|m| {
-            let t = facecodec_encoder::calibration::fit::target(landmarks, m)?;
+            let t = facecodec_encoder::calibration::target(landmarks, m)?;
             Some((points[m.vertex as usize].position - t).length() / iod * 100.0)
         })
         .collect();
@@ -208,7 +208,7 @@ fn calibration_json_round_trips_and_checks_the_model() {
     other.model_fingerprint = "0123456789abcdef".into();
     assert!(matches!(
         other.check_model(&model),
-        Err(CalibrationError::ModelMismatch { .. })
+        Err(facecodec_encoder::EncoderError::ModelMismatch { .. })
     ));
     let dir = std::env::temp_dir().join(format!("facecodec-cal-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));

@@ -80,8 +80,9 @@ fn raw_file_without_a_size_says_how_to_pass_it() {
     std::fs::write(&path, raw_clip(1)).unwrap();
     let o = run(&[path.to_str().unwrap()], None);
     assert_user_error(&o, "--size");
+    // A size that is no size is a bad option: exit 2.
     let o = run(&[path.to_str().unwrap(), "--size", "17"], None);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("WxH"), "{}", stderr(&o));
 }
 
@@ -140,8 +141,11 @@ fn raw_input_with_size_from_the_name_encodes_with_stats() {
         None,
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    // stderr is not a terminal here: no progress line.
-    assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+    // stderr is not a terminal here: no progress, just the summary line.
+    let e = stderr(&o);
+    assert_eq!(e.lines().count(), 1, "{e}");
+    assert!(e.starts_with("encode: 10 frames"), "{e}");
+    assert!(std::fs::read_to_string(&stats).unwrap().ends_with("}\n"));
     let bytes = std::fs::read(&out).unwrap();
     assert_eq!(&bytes[..4], b"FCDC");
     let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
@@ -375,4 +379,152 @@ fn parameters_csv_has_a_row_per_frame_with_the_sent_values() {
     }
     // The head moves in the clip: the sent pose is not the same on every frame.
     assert!(rows.iter().any(|r| (r[1] - rows[0][1]).abs() > 1e-3));
+}
+
+/// Rates: what works is said, what cannot be met is refused with a sentence (exit 2),
+/// and the lowest accepted rate is met.
+#[test]
+fn bit_rates_outside_the_range_are_refused_and_the_range_is_met() {
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let d = temp_dir("rates");
+    for bad in ["0.001", "100", "1e12", "-5", "fast", "NaN"] {
+        let o = run(
+            &[
+                clip.to_str().unwrap(),
+                "--bitrate",
+                bad,
+                "-o",
+                d.join("x.fcdc").to_str().unwrap(),
+            ],
+            None,
+        );
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "--bitrate {bad}: {e}");
+        assert!(!e.contains("unexpected argument"), "--bitrate {bad}: {e}");
+        assert!(e.contains("bit/s"), "--bitrate {bad}: {e}");
+        assert!(!d.join("x.fcdc").exists(), "no output for a refused rate");
+    }
+    // The lowest accepted rate is held: every 2-s window within +10 %, the mean too.
+    let stats = d.join("s.json");
+    let o = run(
+        &[
+            clip.to_str().unwrap(),
+            "--bitrate",
+            "200",
+            "--calibration",
+            cal.to_str().unwrap(),
+            "-o",
+            d.join("low.fcdc").to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+            "-q",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(s["window_violations"], 0);
+    assert!(
+        s["max_window_bits"].as_f64().unwrap() <= 1.1 * 200.0 * 2.0,
+        "{s}"
+    );
+}
+
+/// A raw size that is wrong but has the right byte count gives no face: the error says
+/// the size may be wrong.
+#[test]
+fn a_wrong_raw_size_is_hinted_at() {
+    let d = temp_dir("wrong-raw-size");
+    let path = d.join("clip.yuv");
+    std::fs::write(&path, raw_clip(8)).unwrap();
+    // 88x72 frames are a quarter of a QCIF frame: 32 of them in 8 QCIF frames.
+    let o = run(
+        &[
+            path.to_str().unwrap(),
+            "--size",
+            "88x72",
+            "-o",
+            d.join("x.fcdc").to_str().unwrap(),
+        ],
+        None,
+    );
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    let last = e.trim_end().lines().last().unwrap_or_default();
+    assert!(
+        last.contains("no face found in any of the 32 frames"),
+        "{e}"
+    );
+    assert!(last.contains("pass --size"), "{e}");
+    assert!(!d.join("x.fcdc").exists(), "no output file");
+}
+
+/// Terminals: a hint when stdin is one, and no stream written onto one.
+#[test]
+fn terminals_get_a_hint_and_no_binary() {
+    if !std::path::Path::new("/usr/bin/script").exists() {
+        eprintln!("skipped: no script(1) to make a terminal");
+        return;
+    }
+    let clip = fixture("carphone_clip_qcif.y4m");
+    // stdout is the terminal: refused before any work.
+    let o = std::process::Command::new("/usr/bin/script")
+        .args([
+            "-q",
+            "-e",
+            "-c",
+            &format!("{ENCODE} {} --bitrate 600", clip.display()),
+            "/dev/null",
+        ])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("would go to the terminal"), "{text}");
+    assert!(!text.contains("FCDC"), "no stream bytes on the terminal");
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    // stdin is the terminal: a hint, then it waits (ended by the timeout).
+    let o = std::process::Command::new("/usr/bin/script")
+        .args([
+            "-q",
+            "-c",
+            &format!("timeout 5 {ENCODE} -o /dev/null"),
+            "/dev/null",
+        ])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("reading video from the terminal"), "{text}");
+}
+
+/// `--stats /dev/stderr` with stderr redirected to a file: the summary and the JSON
+/// both arrive whole (nothing truncated, no NUL bytes).
+#[test]
+fn stats_to_stderr_keep_the_log() {
+    let d = temp_dir("stats-stderr");
+    let log = d.join("log.txt");
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let status = std::process::Command::new("sh")
+        .args([
+            "-c",
+            &format!(
+                "{ENCODE} {} --calibration {} -o /dev/null --stats /dev/stderr 2> {}",
+                clip.display(),
+                cal.display(),
+                log.display()
+            ),
+        ])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let text = std::fs::read(&log).unwrap();
+    assert!(!text.contains(&0), "no NUL bytes");
+    let text = String::from_utf8(text).unwrap();
+    assert!(text.starts_with("encode: 30 frames"), "{text}");
+    let json = &text[text.find('{').unwrap()..];
+    let s: serde_json::Value = serde_json::from_str(json).unwrap();
+    assert_eq!(s["frames"], 30);
 }

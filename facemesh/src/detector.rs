@@ -2,9 +2,10 @@
 //! letterbox to 128x128, 896 anchors, sigmoid scores, weighted non-maximum suppression.
 
 use crate::error::{FaceMeshError, Result};
-use crate::image::{check_frame, resample_square, FrameFormat};
+use crate::image::{check_frame, resample_square, Display};
 use crate::{load_plan, run_plan, DETECTOR_ONNX};
 use candide::Frame;
+use facecodec_video::VideoFormat;
 use glam::DVec2;
 use std::sync::Arc;
 use tract_onnx::prelude::TypedSimplePlan;
@@ -80,8 +81,9 @@ impl FaceDetector {
     }
 
     /// All faces in the frame, best first.
-    pub fn detect(&self, frame: &Frame, format: &FrameFormat) -> Result<Vec<Detection>> {
+    pub fn detect(&self, frame: &Frame, format: &VideoFormat) -> Result<Vec<Detection>> {
         check_frame(frame)?;
+        let format = &Display::of(format);
         let size = format.display_size(frame.width(), frame.height());
         // Letterbox: a square of side S centred on the picture, padded with −1.
         let side = size.x.max(size.y);

@@ -1,40 +1,27 @@
-//! Reading RGB out of a BT.601 limited-range 4:2:0 frame, and the "display" space in
-//! which the networks see the picture (square pixels).
+//! The "display" space in which the networks see the picture (square pixels), and the
+//! resampling of a frame into a network input.
 
 use crate::error::{FaceMeshError, Result};
 use candide::frame::chroma_size;
 use candide::{ChromaSiting, Frame};
+use facecodec_video::rgb::rgb_at;
+use facecodec_video::VideoFormat;
 use glam::DVec2;
 
-/// How a frame's samples sit in the picture: pixel aspect ratio and chroma siting.
+/// How the networks see a frame's samples: a "display" space with square pixels, made
+/// from the video's pixel aspect (its one definition, [`VideoFormat::pixel_aspect_f64`])
+/// and chroma siting.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameFormat {
-    /// Pixel width / pixel height (y4m `A128:117` → 128/117); 1 for square pixels.
+pub(crate) struct Display {
     pub pixel_aspect: f64,
     pub siting: ChromaSiting,
 }
 
-impl Default for FrameFormat {
-    fn default() -> Self {
-        FrameFormat {
-            pixel_aspect: 1.0,
-            siting: ChromaSiting::Center,
-        }
-    }
-}
-
-impl FrameFormat {
-    pub fn new(pixel_aspect: f64, siting: ChromaSiting) -> FrameFormat {
-        // A nonsensical aspect from a file header must not poison every coordinate.
-        let pixel_aspect =
-            if pixel_aspect.is_finite() && pixel_aspect > 0.01 && pixel_aspect < 100.0 {
-                pixel_aspect
-            } else {
-                1.0
-            };
-        FrameFormat {
-            pixel_aspect,
-            siting,
+impl Display {
+    pub fn of(format: &VideoFormat) -> Display {
+        Display {
+            pixel_aspect: format.pixel_aspect_f64(),
+            siting: format.siting,
         }
     }
 
@@ -44,7 +31,7 @@ impl FrameFormat {
         DVec2::new((p.x + 0.5) * self.pixel_aspect, p.y + 0.5)
     }
 
-    /// The inverse of [`FrameFormat::to_display`].
+    /// The inverse of [`Display::to_display`].
     pub fn to_frame(&self, d: DVec2) -> DVec2 {
         DVec2::new(d.x / self.pixel_aspect - 0.5, d.y - 0.5)
     }
@@ -78,25 +65,6 @@ pub fn check_frame(frame: &Frame) -> Result<()> {
     Ok(())
 }
 
-/// Bilinear RGB (0..255) at a frame position, chroma interpolated at its true siting.
-/// The frame must have passed [`check_frame`].
-#[inline]
-pub fn rgb_at(frame: &Frame, siting: ChromaSiting, x: f32, y: f32) -> [f32; 3] {
-    let (ox, oy) = siting.offset();
-    // Chroma sample k sits at luma position 2k + offset.
-    let cx = (x - ox) * 0.5;
-    let cy = (y - oy) * 0.5;
-    let luma = (frame.y.sample(x, y) - 16.0) * (255.0 / 219.0);
-    let u = (frame.u.sample(cx, cy) - 128.0) * (255.0 / 224.0);
-    let v = (frame.v.sample(cx, cy) - 128.0) * (255.0 / 224.0);
-    // BT.601: R = Y + 1.402 V, G = Y − 0.344136 U − 0.714136 V, B = Y + 1.772 U.
-    [
-        (luma + 1.402 * v).clamp(0.0, 255.0),
-        (luma - 0.344_136 * u - 0.714_136 * v).clamp(0.0, 255.0),
-        (luma + 1.772 * u).clamp(0.0, 255.0),
-    ]
-}
-
 /// Resamples a square of display space into an `n`x`n` NCHW RGB tensor.
 /// `map(a, b)` gives the display position of the normalised square coordinate
 /// (a, b) ∈ [0, 1]²; `texel` is the size of one output pixel in display units, which
@@ -105,7 +73,7 @@ pub fn rgb_at(frame: &Frame, siting: ChromaSiting, x: f32, y: f32) -> [f32; 3] {
 /// range.
 pub(crate) fn resample_square(
     frame: &Frame,
-    format: &FrameFormat,
+    format: &Display,
     n: usize,
     texel: f64,
     map: impl Fn(f64, f64) -> DVec2,

@@ -23,7 +23,6 @@ pub mod tracker;
 
 pub use detector::{Detection, FaceDetector};
 pub use error::{FaceMeshError, Result};
-pub use image::FrameFormat;
 pub use mesh::{FaceMesh, MeshResult, Roi, LANDMARK_COUNT};
 pub use oval::{face_oval_mask, face_oval_polygon, FACE_OVAL};
 pub use tracker::{FaceTracker, TrackedFace, TrackerOptions};

@@ -2,10 +2,11 @@
 
 use crate::detector::Detection;
 use crate::error::{FaceMeshError, Result};
-use crate::image::{check_frame, resample_square, FrameFormat};
+use crate::image::{check_frame, resample_square, Display};
 use crate::topology::{LEFT_EYE_OUTER, RIGHT_EYE_OUTER};
 use crate::{load_plan, run_plan, LANDMARK_ONNX};
 use candide::Frame;
+use facecodec_video::VideoFormat;
 use glam::{DVec2, DVec3};
 use std::sync::Arc;
 use tract_onnx::prelude::TypedSimplePlan;
@@ -17,7 +18,7 @@ const NAME: &str = "face mesh";
 /// ROI side = this times the face's extent (MediaPipe's RectTransformation scale).
 const ROI_SCALE: f64 = 1.5;
 
-/// A square region in display space (square pixels, see [`FrameFormat`]), rotated by
+/// A square region in display space (square pixels, see [`VideoFormat::pixel_aspect_f64`]), rotated by
 /// `rotation` radians (image axes, y down: a positive angle turns +x towards +y).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Roi {
@@ -29,7 +30,8 @@ pub struct Roi {
 impl Roi {
     /// MediaPipe's ROI from a detection: box centre, side = 1.5 x the longer box edge,
     /// rotated so that the eye keypoints (right → left) are level.
-    pub fn from_detection(d: &Detection, format: &FrameFormat) -> Roi {
+    pub fn from_detection(d: &Detection, format: &VideoFormat) -> Roi {
+        let format = Display::of(format);
         let right = format.to_display(d.keypoints[0]);
         let left = format.to_display(d.keypoints[1]);
         let extent = DVec2::new(d.size.x * format.pixel_aspect, d.size.y);
@@ -43,7 +45,8 @@ impl Roi {
     /// The tracking ROI from the previous frame's landmarks: rotation from landmark 33
     /// to 263, the landmarks' bounding box in that rotated frame, side = 1.5 x its longer
     /// edge. None if the landmarks are not a usable mesh.
-    pub fn from_landmarks(landmarks: &[DVec3], format: &FrameFormat) -> Option<Roi> {
+    pub fn from_landmarks(landmarks: &[DVec3], format: &VideoFormat) -> Option<Roi> {
+        let format = Display::of(format);
         if landmarks.len() != LANDMARK_COUNT {
             return None;
         }
@@ -108,8 +111,9 @@ impl FaceMesh {
     }
 
     /// Runs the network on `roi` of the frame.
-    pub fn run(&self, frame: &Frame, format: &FrameFormat, roi: &Roi) -> Result<MeshResult> {
+    pub fn run(&self, frame: &Frame, format: &VideoFormat, roi: &Roi) -> Result<MeshResult> {
         check_frame(frame)?;
+        let format = &Display::of(format);
         if !(roi.side.is_finite() && roi.side > 0.0 && roi.centre.is_finite()) {
             return Err(FaceMeshError::Frame(format!("unusable ROI {roi:?}")));
         }
@@ -176,7 +180,8 @@ mod tests {
     #[test]
     fn landmark_roi_is_level_with_the_eyes_and_1_5_times_the_extent() {
         // A tilted square of landmarks: the ROI must undo the tilt exactly.
-        let format = FrameFormat::default();
+        let video = VideoFormat::new(100, 80, (30, 1));
+        let format = Display::of(&video);
         let tilt: f64 = 0.3;
         let (c, s) = (tilt.cos(), tilt.sin());
         let mut lm = vec![DVec3::ZERO; LANDMARK_COUNT];
@@ -192,7 +197,7 @@ mod tests {
         };
         lm[RIGHT_EYE_OUTER] = row(-10.0);
         lm[LEFT_EYE_OUTER] = row(10.0);
-        let roi = Roi::from_landmarks(&lm, &format).expect("a valid mesh");
+        let roi = Roi::from_landmarks(&lm, &video).expect("a valid mesh");
         assert!((roi.rotation - tilt).abs() < 1e-9);
         assert!((roi.side - 38.0 * 1.5).abs() < 1e-9, "side {}", roi.side);
         let centre = format.to_frame(roi.centre);

@@ -4,14 +4,15 @@
 
 use crate::detector::{Detection, FaceDetector};
 use crate::error::Result;
-use crate::image::FrameFormat;
 use crate::mesh::{FaceMesh, MeshResult, Roi};
 use candide::Frame;
+use facecodec_video::VideoFormat;
 use glam::DVec3;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackerOptions {
-    pub format: FrameFormat,
+    /// The video the frames come from (its pixel aspect and chroma siting matter).
+    pub format: VideoFormat,
     /// A mesh whose face flag is below this is no face (MediaPipe: 0.5).
     pub min_face_flag: f32,
 }
@@ -19,7 +20,7 @@ pub struct TrackerOptions {
 impl Default for TrackerOptions {
     fn default() -> Self {
         TrackerOptions {
-            format: FrameFormat::default(),
+            format: VideoFormat::new(0, 0, (30, 1)),
             min_face_flag: 0.5,
         }
     }

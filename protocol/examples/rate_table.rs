@@ -59,7 +59,7 @@ fn run(
     target: f64,
     fps: f64,
 ) -> Result<(RateReport, Vec<f64>)> {
-    let mut enc = ParameterEncoder::new(header, EncoderConfig::for_rate(target, fps))?;
+    let mut enc = ParameterEncoder::new(header, PacketConfig::for_rate(target, fps))?;
     let mut rc = RateController::new(RateConfig::new(target, fps));
     for x in traj {
         rc.encode(&mut enc, x)?;

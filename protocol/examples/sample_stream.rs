@@ -29,7 +29,7 @@ fn main() -> Result<()> {
         }),
         &mut bytes,
     )?;
-    let mut enc = ParameterEncoder::new(&header, EncoderConfig::for_rate(600.0, 30.0))?;
+    let mut enc = ParameterEncoder::new(&header, PacketConfig::for_rate(600.0, 30.0))?;
     let mut rc = RateController::new(RateConfig::new(600.0, 30.0));
     for x in smooth(90, 30.0, 8, 1) {
         rc.encode(&mut enc, &x)?;

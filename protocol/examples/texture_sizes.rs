@@ -5,6 +5,7 @@
 
 use candide::Plane;
 use facecodec_protocol::{decode_texture, encode_texture};
+use facecodec_video::{FileSource, FrameSource, RawOptions};
 
 fn psnr(a: &Plane, b: &Plane) -> f64 {
     candide::quality::psnr(&a.data, &b.data)
@@ -16,14 +17,14 @@ fn main() {
             println!("{name}: not found");
             continue;
         };
-        let Ok(file) = std::fs::File::open(path) else {
-            continue;
-        };
-        let Ok((_, frames)) = facecodec_tests::video::read_y4m(std::io::BufReader::new(file))
+        let Ok(mut source) = FileSource::open(&path.to_string_lossy(), RawOptions::default())
         else {
             continue;
         };
-        let Some(f) = frames.first() else { continue };
+        let Ok(Some(first)) = source.next_frame() else {
+            continue;
+        };
+        let f = &first;
         for q in [20u8, 25, 30, 35, 40, 50, 60, 75] {
             let Ok(bytes) = encode_texture(f, q) else {
                 continue;

@@ -34,8 +34,8 @@ pub use packet::{
     decode_packet, Header, Limits, Packet, Parameters, Recalibration, ReferenceTexture, Refresh,
 };
 pub use params::{
-    DecoderEvent, EncoderConfig, FrameControl, FrameKind, FrameOrigin, ParameterDecoder,
-    ParameterEncoder, PushReport, Trial,
+    DecoderEvent, FrameControl, FrameKind, FrameOrigin, PacketConfig, ParameterDecoder,
+    ParameterEncoder, PushReport, Trial, MIN_PACKET_BYTES,
 };
 pub use quant::{QuantTable, MAX_Q, POSE_COUNT};
 pub use rate::{RateConfig, RateController, RateReport};

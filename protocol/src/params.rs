@@ -392,18 +392,36 @@ pub struct PushReport {
     pub emitted_bits: u64,
 }
 
-/// Encoder options.
+/// How parameter frames are put into packets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct EncoderConfig {
+pub struct PacketConfig {
     /// Frames per Parameters packet: longer packets share the ≈ 7-byte packet overhead
     /// among more frames at the price of latency.
     pub frames_per_packet: u32,
+    /// Largest Parameters packet, framing included (bytes): a packet that would grow
+    /// past it is closed before the frame that would not fit. None: no limit. At least
+    /// [`MIN_PACKET_BYTES`], which holds any one frame.
+    pub max_packet_bytes: Option<usize>,
 }
 
-impl EncoderConfig {
+/// The smallest `max_packet_bytes` accepted: a Parameters packet holding one frame of
+/// 14 parameters at their largest levels, with every bin at the coder's least likely
+/// probability, stays under it (and a Refresh or an End is far smaller).
+pub const MIN_PACKET_BYTES: usize = 640;
+
+impl Default for PacketConfig {
+    fn default() -> Self {
+        PacketConfig {
+            frames_per_packet: 15,
+            max_packet_bytes: None,
+        }
+    }
+}
+
+impl PacketConfig {
     /// A packet every second below 500 bit/s, every ½ s up to 1200 bit/s, else every ¼ s
     /// (overhead ≈ 56 bits per packet, i.e. ≤ 20 % of the budget at 300 bit/s).
-    pub fn for_rate(target_bps: f64, fps: f64) -> EncoderConfig {
+    pub fn for_rate(target_bps: f64, fps: f64) -> PacketConfig {
         let seconds = if target_bps < 500.0 {
             1.0
         } else if target_bps < 1200.0 {
@@ -411,9 +429,10 @@ impl EncoderConfig {
         } else {
             0.25
         };
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: ((fps * seconds).round() as u32)
                 .clamp(1, MAX_FRAMES_PER_PACKET as u32),
+            max_packet_bytes: None,
         }
     }
 }
@@ -432,7 +451,7 @@ struct OpenPacket {
 #[derive(Debug, Clone)]
 pub struct ParameterEncoder {
     state: CodecState,
-    config: EncoderConfig,
+    config: PacketConfig,
     next_frame: u64,
     open: Option<OpenPacket>,
     /// Skipped frames waiting for the next anchor (their reconstruction interpolates).
@@ -443,13 +462,18 @@ pub struct ParameterEncoder {
 }
 
 impl ParameterEncoder {
-    pub fn new(header: &Header, config: EncoderConfig) -> Result<ParameterEncoder> {
+    pub fn new(header: &Header, config: PacketConfig) -> Result<ParameterEncoder> {
         header.validate()?;
         if config.frames_per_packet == 0 || config.frames_per_packet as u64 > MAX_FRAMES_PER_PACKET
         {
             return Err(ProtocolError::BadInput(format!(
                 "frames per packet {} not in 1..={MAX_FRAMES_PER_PACKET}",
                 config.frames_per_packet
+            )));
+        }
+        if let Some(max) = config.max_packet_bytes.filter(|&m| m < MIN_PACKET_BYTES) {
+            return Err(ProtocolError::BadInput(format!(
+                "maximum packet size {max} bytes is under the {MIN_PACKET_BYTES} bytes one frame may need"
             )));
         }
         Ok(ParameterEncoder {
@@ -478,7 +502,7 @@ impl ParameterEncoder {
         self.state.q
     }
 
-    pub fn config(&self) -> EncoderConfig {
+    pub fn config(&self) -> PacketConfig {
         self.config
     }
 
@@ -629,6 +653,9 @@ impl ParameterEncoder {
                 let mut ctx_meter = self.state.ctx.clone();
                 let mut m = Meter::default();
                 write_frame(&mut m, &mut ctx_meter, self.state.q, &syntax);
+                if self.would_overflow(&syntax)? {
+                    emitted += self.close_packet()?;
+                }
                 let open = self.open.get_or_insert_with(|| OpenPacket {
                     first: n,
                     count: 0,
@@ -675,6 +702,23 @@ impl ParameterEncoder {
         for s in std::mem::take(&mut self.skipped) {
             self.reconstructed.push((s, held.clone()));
         }
+    }
+
+    /// Whether adding a frame of `syntax` to the open packet would make it larger than
+    /// the maximum packet size (measured exactly, on copies of the coder).
+    fn would_overflow(&self, syntax: &FrameSyntax) -> Result<bool> {
+        let (Some(max), Some(open)) = (self.config.max_packet_bytes, &self.open) else {
+            return Ok(false);
+        };
+        let mut coder = open.coder.clone();
+        let mut ctx = self.state.ctx.clone();
+        write_frame(&mut coder, &mut ctx, self.state.q, syntax);
+        let packet = Packet::Parameters(Parameters {
+            first_frame: open.first,
+            frame_count: open.count + 1,
+            data: coder.finish(),
+        });
+        Ok(packet.to_bytes()?.len() > max)
     }
 
     fn close_packet(&mut self) -> Result<u64> {

@@ -164,12 +164,7 @@ impl RateController {
     /// Picks the frame's control: Refresh when due and affordable, else the option
     /// minimising D + λR among skip and every knob that fits the window cap.
     pub fn decide(&mut self, enc: &ParameterEncoder, x: &[f32]) -> Result<FrameControl> {
-        let open = enc.open_packet_bits();
-        // The cap applies to the bits not yet committed: those of the open packet are
-        // spent already, though charged only when the packet is emitted.
-        let filled = self.bucket + self.per_frame();
-        self.bucket = filled.min(self.bucket_cap + open);
-        self.report.capped_bits += filled - self.bucket;
+        let open = self.fill_bucket(enc);
         let open_or_new = if open > 0.0 {
             open
         } else {
@@ -234,6 +229,28 @@ impl RateController {
             }
         }
         Ok(best.1)
+    }
+
+    /// A frame slot's share of the budget goes into the bucket; returns the open
+    /// packet's bits.
+    fn fill_bucket(&mut self, enc: &ParameterEncoder) -> f64 {
+        let open = enc.open_packet_bits();
+        // The cap applies to the bits not yet committed: those of the open packet are
+        // spent already, though charged only when the packet is emitted.
+        let filled = self.bucket + self.per_frame();
+        self.bucket = filled.min(self.bucket_cap + open);
+        self.report.capped_bits += filled - self.bucket;
+        open
+    }
+
+    /// A frame slot with no frame to code (a live source's late frame): skipped, and
+    /// booked like any frame. `x` is the last vector sent (a skip carries no values).
+    pub fn skip(&mut self, enc: &mut ParameterEncoder, x: &[f32]) -> Result<PushReport> {
+        self.fill_bucket(enc);
+        let control = FrameControl::skip();
+        let report = enc.push(x, control)?;
+        self.record(control, &report);
+        Ok(report)
     }
 
     /// Books what `push` did (call once per frame, after it).

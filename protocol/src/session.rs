@@ -8,6 +8,7 @@ use crate::params::{DecoderEvent, ParameterDecoder};
 use crate::stream::StreamReader;
 use crate::texture::decode_texture;
 use candide::{Frame, Model};
+use std::collections::VecDeque;
 
 /// What [`StreamDecoder::feed`] reports, in stream order.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,6 +33,9 @@ pub struct StreamDecoder {
     header: Option<Header>,
     params: Option<ParameterDecoder>,
     failed: bool,
+    /// Events of the packet being delivered, not yet polled.
+    pending: VecDeque<StreamEvent>,
+    finished: bool,
 }
 
 impl StreamDecoder {
@@ -48,6 +52,8 @@ impl StreamDecoder {
             header: None,
             params: None,
             failed: false,
+            pending: VecDeque::new(),
+            finished: false,
         }
     }
 
@@ -58,35 +64,82 @@ impl StreamDecoder {
     /// Feeds bytes; returns what they completed. `Err` only for what stops decoding for
     /// good: a stream for another model, or an unknown major version.
     pub fn feed(&mut self, bytes: &[u8]) -> Result<Vec<StreamEvent>> {
-        self.reader.feed(bytes);
-        self.pump()
+        self.push_bytes(bytes);
+        self.drain()
     }
 
     /// End of input: the rest is parsed or reported, pending skipped frames hold.
     pub fn finish(&mut self) -> Result<Vec<StreamEvent>> {
-        self.reader.finish();
-        let mut out = self.pump()?;
-        if let Some(p) = &mut self.params {
-            out.extend(p.finish().into_iter().map(StreamEvent::Parameters));
+        self.end_of_input();
+        self.drain()
+    }
+
+    fn drain(&mut self) -> Result<Vec<StreamEvent>> {
+        let mut out = Vec::new();
+        while let Some(e) = self.poll()? {
+            out.push(e);
         }
         Ok(out)
     }
 
-    fn pump(&mut self) -> Result<Vec<StreamEvent>> {
-        let mut out = Vec::new();
+    /// Buffers bytes without parsing them: [`StreamDecoder::poll`] parses one packet at a
+    /// time, so memory holds the input and one packet's events, never a whole stream's.
+    pub fn push_bytes(&mut self, bytes: &[u8]) {
+        self.reader.feed(bytes);
+    }
+
+    /// One whole packet that arrived on its own (a datagram, already framed and
+    /// checked by [`crate::decode_packet`]): its events come from `poll`, before any
+    /// later bytes' events.
+    pub fn push_packet(&mut self, packet: Packet) -> Result<()> {
         if self.failed {
-            return Ok(out);
+            return Ok(());
         }
+        let mut out = Vec::new();
+        self.packet(packet, &mut out)?;
+        self.pending.extend(out);
+        Ok(())
+    }
+
+    /// No more bytes will come (then `poll` delivers the rest and the end).
+    pub fn end_of_input(&mut self) {
+        self.reader.finish();
+    }
+
+    /// The next event of the bytes pushed so far; Ok(None): more bytes are needed (or,
+    /// after `end_of_input`, the stream is over). `Err` only for what stops decoding for
+    /// good, as in [`StreamDecoder::feed`].
+    pub fn poll(&mut self) -> Result<Option<StreamEvent>> {
         loop {
+            if let Some(e) = self.pending.pop_front() {
+                return Ok(Some(e));
+            }
+            if self.failed {
+                return Ok(None);
+            }
+            let mut out = Vec::new();
             match self.reader.poll() {
                 Ok(Some(packet)) => self.packet(packet, &mut out)?,
-                Ok(None) => return Ok(out),
+                Ok(None) => {
+                    if self.reader.is_finished() && !self.finished {
+                        self.finished = true;
+                        if let Some(p) = &mut self.params {
+                            out.extend(p.finish().into_iter().map(StreamEvent::Parameters));
+                        }
+                        if out.is_empty() {
+                            return Ok(None);
+                        }
+                    } else {
+                        return Ok(None);
+                    }
+                }
                 Err(e @ ProtocolError::UnsupportedVersion { .. }) => {
                     self.failed = true;
                     return Err(e);
                 }
                 Err(e) => out.push(StreamEvent::Damaged(e)),
             }
+            self.pending.extend(out);
         }
     }
 

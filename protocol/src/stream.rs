@@ -130,6 +130,11 @@ impl StreamReader {
         }
     }
 
+    /// Other limits (before the first bytes are fed).
+    pub fn set_limits(&mut self, limits: Limits) {
+        self.limits = limits;
+    }
+
     /// A reader for bare packets without the signature (e.g. concatenated datagrams).
     pub fn without_signature() -> StreamReader {
         let mut r = StreamReader::new();
@@ -154,6 +159,11 @@ impl StreamReader {
     /// No more bytes will come: what is left is parsed or reported as truncated.
     pub fn finish(&mut self) {
         self.eof = true;
+    }
+
+    /// Whether [`StreamReader::finish`] was called.
+    pub fn is_finished(&self) -> bool {
+        self.eof
     }
 
     /// Number of packets returned so far.

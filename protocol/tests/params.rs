@@ -37,8 +37,9 @@ fn decoder_matches_encoder_reconstruction_exactly() {
     let traj = jerky(200, 30.0, 8, 1);
     let mut enc = ParameterEncoder::new(
         &h,
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: 12,
+            max_packet_bytes: None,
         },
     )
     .unwrap();
@@ -73,8 +74,9 @@ fn closed_loop_error_is_bounded_by_half_a_step() {
     for q in [0u8, 8, 20] {
         let mut enc = ParameterEncoder::new(
             &h,
-            EncoderConfig {
+            PacketConfig {
                 frames_per_packet: 15,
+                max_packet_bytes: None,
             },
         )
         .unwrap();
@@ -100,8 +102,9 @@ fn skipped_frames_are_interpolated_linearly() {
     h.base = vec![0.0; 14];
     let mut enc = ParameterEncoder::new(
         &h,
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: 30,
+            max_packet_bytes: None,
         },
     )
     .unwrap();
@@ -141,8 +144,9 @@ fn lost_packet_is_concealed_and_refresh_recovers() {
     let traj = smooth(120, 30.0, 8, 4);
     let mut enc = ParameterEncoder::new(
         &h,
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: 10,
+            max_packet_bytes: None,
         },
     )
     .unwrap();
@@ -206,8 +210,9 @@ fn corrupt_payload_with_valid_crc_is_concealed_not_fatal() {
     let traj = smooth(40, 30.0, 8, 5);
     let mut enc = ParameterEncoder::new(
         &h,
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: 10,
+            max_packet_bytes: None,
         },
     )
     .unwrap();
@@ -235,8 +240,9 @@ fn recalibration_restarts_prediction_from_the_new_state() {
     let traj = smooth(60, 30.0, 8, 6);
     let mut enc = ParameterEncoder::new(
         &h,
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: 8,
+            max_packet_bytes: None,
         },
     )
     .unwrap();
@@ -280,8 +286,9 @@ fn bad_inputs_are_errors() {
     let h = header(&model);
     let mut enc = ParameterEncoder::new(
         &h,
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: 8,
+            max_packet_bytes: None,
         },
     )
     .unwrap();
@@ -291,8 +298,9 @@ fn bad_inputs_are_errors() {
     assert!(enc.push(&x, FrameControl::code(0)).is_err());
     assert!(ParameterEncoder::new(
         &h,
-        EncoderConfig {
-            frames_per_packet: 0
+        PacketConfig {
+            frames_per_packet: 0,
+            max_packet_bytes: None,
         }
     )
     .is_err());
@@ -317,7 +325,7 @@ proptest! {
         let model = Model::candide3();
         let mut h = header(&model);
         h.quant.predictor_alpha8 = alpha;
-        let mut enc = ParameterEncoder::new(&h, EncoderConfig { frames_per_packet: fpp }).unwrap();
+        let mut enc = ParameterEncoder::new(&h, PacketConfig { frames_per_packet: fpp, max_packet_bytes: None }).unwrap();
         for (x, q, kind) in &frames {
             let c = match kind {
                 0..=2 => FrameControl::skip(),

@@ -15,7 +15,7 @@ fn run(traj: &[Vec<f32>], target: f64) -> Outcome {
     let model = Model::candide3();
     let fps = 30.0;
     let h = Header::new(&model, 176, 144, (30, 1), &Auv::TRACKED);
-    let mut enc = ParameterEncoder::new(&h, EncoderConfig::for_rate(target, fps)).unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::for_rate(target, fps)).unwrap();
     let mut rc = RateController::new(RateConfig::new(target, fps));
     // The windows are recomputed here from the packets' sizes, independently of the
     // controller's own bookkeeping.

@@ -27,8 +27,9 @@ fn sample_packets(model: &Model) -> Vec<Packet> {
     }));
     let mut enc = ParameterEncoder::new(
         &h,
-        EncoderConfig {
+        PacketConfig {
             frames_per_packet: 10,
+            max_packet_bytes: None,
         },
     )
     .unwrap();

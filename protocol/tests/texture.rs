@@ -76,10 +76,10 @@ fn hostile_texture_data_is_an_error() {
 }
 
 fn first_frame(name: &str) -> Option<Frame> {
+    use facecodec_video::{FileSource, FrameSource, RawOptions};
     let path = facecodec_tests::shared_sequence(name)?;
-    let file = std::fs::File::open(path).ok()?;
-    let (_, frames) = facecodec_tests::video::read_y4m(std::io::BufReader::new(file)).ok()?;
-    frames.into_iter().next()
+    let mut source = FileSource::open(&path.to_string_lossy(), RawOptions::default()).ok()?;
+    source.next_frame().ok()?
 }
 
 #[test]

@@ -1,11 +1,10 @@
 //! Shared helpers of facecodec's end-to-end tests and tools: the synthetic-sequence
-//! set-up on the committed portrait, y4m files, mesh overlays and contact sheets,
-//! running the CLIs, and the locations of the fixtures and `../shared`.
+//! set-up on the committed portrait, running the CLIs, and the locations of the
+//! fixtures and `../shared`. (Video files, pictures and contact sheets are
+//! `facecodec-video`'s.)
 
 pub mod cli;
-pub mod draw;
 pub mod synth;
-pub mod video;
 
 use std::path::PathBuf;
 
@@ -42,8 +41,8 @@ pub fn shared_sequence(name: &str) -> Option<PathBuf> {
 pub enum ToolError {
     #[error("{0}")]
     Io(#[from] std::io::Error),
-    #[error("y4m: {0}")]
-    Y4m(String),
+    #[error("{0}")]
+    Video(#[from] facecodec_video::VideoError),
     #[error("image: {0}")]
     Image(#[from] image::ImageError),
     #[error("model: {0}")]

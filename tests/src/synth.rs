@@ -2,7 +2,6 @@
 //! domain, see `fixtures/PROVENANCE.md`): the crop that frames it, Candide placed on
 //! the face by a landmark fit, and the whole generation with ground truth.
 
-use crate::draw::rgb_to_frame;
 use crate::ToolError;
 use candide::fit::{fit_landmarks, initial_pose, FitOptions, Landmark};
 use candide::synthetic::{render_sequence, trajectory, GroundTruth, SyntheticConfig};
@@ -73,7 +72,7 @@ impl Portrait {
                 canvas_rgb.put_pixel(x as u32, y as u32, sample_rgb(&portrait, sx, sy));
             }
         }
-        let canvas = rgb_to_frame(&canvas_rgb);
+        let canvas = facecodec_video::rgb::from_rgb(&canvas_rgb);
         let camera = Camera::for_frame(width as u32, height as u32, 1.0);
         // Portrait coordinates to output-frame pixel-centre coordinates.
         let scale = width as f64 / crop_w;

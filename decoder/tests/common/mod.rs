@@ -4,9 +4,8 @@
 use candide::{Frame, Model};
 use facecodec_decoder::{Decoder, Notice, Output};
 use facecodec_encoder::calibration::Calibration;
-use facecodec_encoder::pipeline::{EncodeSession, EncodeSettings, EncodeStats, SessionSetup};
-use facecodec_encoder::source::{FrameSource, RawOptions};
-use facecodec_protocol::StreamDecoder;
+use facecodec_encoder::{EncodeStats, Encoder, EncoderConfig};
+use facecodec_video::{read_all, FileSource, FrameSource, RawOptions};
 
 pub use facecodec_tests::fixture;
 
@@ -17,8 +16,7 @@ pub const CLIP_EXPECTED: &str = "carphone_clip_qcif.expected.json";
 pub const CLIP_FRAMES: &str = "carphone_clip_qcif.decoded.y4m";
 
 pub fn clip_frames() -> Vec<Frame> {
-    let s = FrameSource::open(fixture(CLIP).to_str().unwrap(), RawOptions::default()).unwrap();
-    s.map(|f| f.unwrap()).collect()
+    read_all(fixture(CLIP)).unwrap().1
 }
 
 pub struct Encoded {
@@ -26,38 +24,43 @@ pub struct Encoded {
     pub stats: EncodeStats,
     /// What the encoder says the decoder will show, per frame.
     pub reconstructed: Vec<(u64, Vec<f32>)>,
+    /// The packets, as the encoder gave them.
+    pub packets: Vec<facecodec_encoder::EncodedPacket>,
 }
 
-/// The committed clip through the library encoder, with the committed calibration.
+/// The committed clip through the library encoder, with the committed calibration
+/// (what `encode --calibration` does).
 pub fn encode_clip(bitrate: f64) -> Encoded {
     let model = Model::candide3();
     let calibration = Calibration::read(&fixture(CLIP_CALIBRATION), &model).unwrap();
     let mut source =
-        FrameSource::open(fixture(CLIP).to_str().unwrap(), RawOptions::default()).unwrap();
-    let (mut session, mut bytes) = EncodeSession::new(
-        SessionSetup {
-            model,
-            format: source.format(),
-            camera: calibration.camera,
-            calibration: calibration.state,
-            frame_count: source.frame_count(),
-        },
-        EncodeSettings {
-            bitrate_bps: bitrate,
-            ..EncodeSettings::default()
-        },
-    )
-    .unwrap();
-    session.keep_reconstructed(true);
+        FileSource::open(fixture(CLIP).to_str().unwrap(), RawOptions::default()).unwrap();
+    let mut config = EncoderConfig::new(source.format());
+    config.bitrate_bps = bitrate;
+    config.frame_count = source.frame_count();
+    config.calibration = Some(calibration);
+    let mut encoder = Encoder::new(model, config).unwrap();
+    encoder.keep_reconstructed(true);
+    let mut packets = Vec::new();
     while let Some(f) = source.next_frame().unwrap() {
-        bytes.extend(session.push_frame(&f).unwrap().bytes);
+        encoder.send_frame(f).unwrap();
+        while let Some(p) = encoder.receive_packet() {
+            packets.push(p);
+        }
     }
-    let (tail, stats) = session.finish().unwrap();
-    bytes.extend(tail);
+    let stats = encoder.flush().unwrap();
+    while let Some(p) = encoder.receive_packet() {
+        packets.push(p);
+    }
+    let mut bytes = facecodec_protocol::stream::signature().to_vec();
+    for p in &packets {
+        bytes.extend(&p.data);
+    }
     Encoded {
         bytes,
         stats,
-        reconstructed: session.take_reconstructed(),
+        reconstructed: encoder.take_reconstructed(),
+        packets,
     }
 }
 
@@ -73,50 +76,45 @@ pub struct Decoded {
     pub fatal: Option<String>,
 }
 
-/// Bytes through StreamDecoder + Decoder, fed in chunks of `chunk` bytes.
+/// Bytes through the library decoder, fed in chunks of `chunk` bytes.
 pub fn decode_bytes(bytes: &[u8], chunk: usize) -> Decoded {
-    let model = Model::candide3();
-    let mut stream = StreamDecoder::new(&model);
-    let mut decoder = Decoder::new(model);
+    let mut decoder = Decoder::new(Model::candide3());
     let mut d = Decoded::default();
     for c in bytes.chunks(chunk.max(1)) {
-        let pushed = match stream.feed(c) {
-            Ok(events) => push(&mut decoder, events, &mut d),
-            Err(e) => Err(e.to_string()),
-        };
-        if let Err(e) = pushed {
+        decoder.send_bytes(c);
+        if let Err(e) = pump(&mut decoder, &mut d) {
             d.fatal = Some(e);
             return d;
         }
     }
-    match stream.finish() {
-        Ok(events) => {
-            if let Err(e) = push(&mut decoder, events, &mut d) {
-                d.fatal = Some(e);
-                return d;
-            }
-        }
-        // A stream cut inside a packet: what was decoded still counts.
-        Err(e) => d.fatal = Some(e.to_string()),
+    decoder.end_of_input();
+    if let Err(e) = pump(&mut decoder, &mut d) {
+        d.fatal = Some(e);
     }
-    take(decoder.finish(), &mut d);
     d
 }
 
-/// Stream events through the decoder; the first fatal error stops it.
-fn push(
-    decoder: &mut Decoder,
-    events: Vec<facecodec_protocol::StreamEvent>,
-    d: &mut Decoded,
-) -> Result<(), String> {
-    for e in events {
-        take(decoder.push(e).map_err(|e| e.to_string())?, d);
+/// Whole packets (datagrams) through the library decoder in packet mode.
+pub fn decode_packets<'a>(packets: impl IntoIterator<Item = &'a [u8]>) -> Decoded {
+    let mut decoder = Decoder::for_packets(Model::candide3());
+    let mut d = Decoded::default();
+    for p in packets {
+        decoder.send_packet(p);
+        if let Err(e) = pump(&mut decoder, &mut d) {
+            d.fatal = Some(e);
+            return d;
+        }
     }
-    Ok(())
+    decoder.end_of_input();
+    if let Err(e) = pump(&mut decoder, &mut d) {
+        d.fatal = Some(e);
+    }
+    d
 }
 
-fn take(outs: Vec<Output>, d: &mut Decoded) {
-    for o in outs {
+/// Everything the decoder has to give now; the first fatal error stops it.
+fn pump(decoder: &mut Decoder, d: &mut Decoded) -> Result<(), String> {
+    while let Some(o) = decoder.receive().map_err(|e| e.to_string())? {
         match o {
             Output::Header(_) => d.header = true,
             Output::Frame(f) => {
@@ -128,4 +126,23 @@ fn take(outs: Vec<Output>, d: &mut Decoded) {
             Output::Notice(n) => d.notices.push(n),
         }
     }
+    Ok(())
+}
+
+/// Stream offsets where the Header packet and the first ReferenceTexture packet end.
+pub fn packet_ends(s: &[u8]) -> (usize, usize) {
+    use facecodec_protocol::{Packet, StreamReader};
+    let mut reader = StreamReader::new();
+    let mut header_end = 0;
+    for (k, b) in s.iter().enumerate() {
+        reader.feed(std::slice::from_ref(b));
+        while let Ok(Some(p)) = reader.poll() {
+            match p {
+                Packet::Header(_) => header_end = k + 1,
+                Packet::ReferenceTexture(_) => return (header_end, k + 1),
+                _ => {}
+            }
+        }
+    }
+    panic!("no texture in the stream");
 }

@@ -11,14 +11,16 @@
 //!   coarse-to-fine pyramid, Huber weights, against the reference texture
 //!   (analysis by synthesis), so errors do not accumulate.
 
-pub mod dense;
-pub mod image;
-pub mod jacobian;
-pub mod paper;
+mod dense;
+mod image;
+mod jacobian;
+mod paper;
+
+pub use dense::{DenseEstimator, DenseOptions};
+pub use paper::PaperEstimator;
 
 use candide::{Auv, Camera, FaceState, Frame, Model};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 
 /// Which estimator to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -60,65 +62,6 @@ pub struct FrameAnalysis {
     pub residual: f64,
     /// Set when tracking is lost: calibration should re-initialise.
     pub event: Option<TrackingEvent>,
-}
-
-impl FrameAnalysis {
-    /// The per-frame parameters in a flat, named form for JSON/CSV.
-    pub fn parameters(&self, model: &Model, units: &[Auv]) -> FrameParameters {
-        let p = &self.state.pose;
-        FrameParameters {
-            frame: self.frame,
-            rotation_deg: p.rotation.to_array().map(f64::to_degrees),
-            translation: p.translation.to_array(),
-            units: units
-                .iter()
-                .map(|&a| (a.name().to_string(), self.state.auv(model, a)))
-                .collect(),
-            residual: self.residual,
-            lost: self.event.is_some(),
-        }
-    }
-}
-
-/// Flat per-frame parameters (what `--stats`/JSON and CSV carry).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FrameParameters {
-    pub frame: usize,
-    pub rotation_deg: [f64; 3],
-    pub translation: [f64; 3],
-    pub units: BTreeMap<String, f64>,
-    pub residual: f64,
-    pub lost: bool,
-}
-
-/// CSV of parameters: a header line, then one line per frame.
-pub fn parameters_csv(rows: &[FrameParameters], units: &[Auv]) -> String {
-    let mut out = String::from("frame,theta_h_deg,theta_v_deg,theta_r_deg,t_h,t_v,t_r");
-    for u in units {
-        out.push(',');
-        out.push_str(u.name());
-    }
-    out.push_str(",residual,lost\n");
-    for r in rows {
-        out.push_str(&format!(
-            "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
-            r.frame,
-            r.rotation_deg[0],
-            r.rotation_deg[1],
-            r.rotation_deg[2],
-            r.translation[0],
-            r.translation[1],
-            r.translation[2]
-        ));
-        for u in units {
-            out.push_str(&format!(
-                ",{:.4}",
-                r.units.get(u.name()).copied().unwrap_or(0.0)
-            ));
-        }
-        out.push_str(&format!(",{:.3},{}\n", r.residual, r.lost as u8));
-    }
-    out
 }
 
 /// What every estimator starts from: the model, the camera, the reference frame and

@@ -3,7 +3,7 @@
 //! the inter-ocular distance).
 
 use super::mapping::{Correspondence, Region, MAPPING};
-use super::CalibrationError;
+use crate::EncoderError;
 use candide::fit::{fit_landmarks, initial_pose, FitOptions, Landmark};
 use candide::{Auv, Camera, FaceState, Model, ShapedFace};
 use facecodec_facemesh::topology::inter_ocular_distance;
@@ -87,12 +87,12 @@ pub fn target(landmarks: &[DVec3], c: &Correspondence) -> Option<DVec2> {
 pub fn fit_targets(
     landmarks: &[DVec3],
     settings: &FitSettings,
-) -> Result<Vec<Landmark>, CalibrationError> {
+) -> Result<Vec<Landmark>, EncoderError> {
     check_landmarks(landmarks)?;
     MAPPING
         .iter()
         .map(|c| {
-            let position = target(landmarks, c).ok_or(CalibrationError::Landmarks {
+            let position = target(landmarks, c).ok_or(EncoderError::Landmarks {
                 expected: LANDMARK_COUNT,
                 got: landmarks.len(),
             })?;
@@ -105,19 +105,19 @@ pub fn fit_targets(
         .collect()
 }
 
-fn check_landmarks(landmarks: &[DVec3]) -> Result<f64, CalibrationError> {
+fn check_landmarks(landmarks: &[DVec3]) -> Result<f64, EncoderError> {
     if landmarks.len() != LANDMARK_COUNT {
-        return Err(CalibrationError::Landmarks {
+        return Err(EncoderError::Landmarks {
             expected: LANDMARK_COUNT,
             got: landmarks.len(),
         });
     }
     if landmarks.iter().any(|p| !p.is_finite()) {
-        return Err(CalibrationError::Fit("non-finite landmark".into()));
+        return Err(EncoderError::Fit("non-finite landmark".into()));
     }
     match inter_ocular_distance(landmarks) {
         Some(iod) if iod > 1.0 => Ok(iod),
-        other => Err(CalibrationError::Fit(format!(
+        other => Err(EncoderError::Fit(format!(
             "inter-ocular distance {other:?} px is too small for a face"
         ))),
     }
@@ -139,7 +139,7 @@ pub fn fit_to_landmarks(
     camera: &Camera,
     landmarks: &[DVec3],
     settings: &FitSettings,
-) -> Result<LandmarkFit, CalibrationError> {
+) -> Result<LandmarkFit, EncoderError> {
     let iod = check_landmarks(landmarks)?;
     let targets = fit_targets(landmarks, settings)?;
     let units = settings
@@ -148,7 +148,7 @@ pub fn fit_to_landmarks(
         .map(|&a| {
             model
                 .auv_position(a)
-                .ok_or(CalibrationError::MissingUnit(a.name()))
+                .ok_or(EncoderError::MissingUnit(a.name()))
         })
         .collect::<Result<Vec<_>, _>>()?;
     let pose = initial_pose(model, camera, &targets)?;
@@ -205,7 +205,7 @@ pub fn mapping_error(
     camera: &Camera,
     state: &FaceState,
     landmarks: &[DVec3],
-) -> Result<MappingError, CalibrationError> {
+) -> Result<MappingError, EncoderError> {
     let iod = check_landmarks(landmarks)?;
     let face = ShapedFace::new(model, &state.shape)?;
     let points = face.project_state(camera, state)?;

@@ -20,6 +20,10 @@ pub struct ReinitOptions {
     pub max_scale_change: f64,
     /// Face flag below which a calibrated face counts as lost.
     pub min_face_flag: f32,
+    /// Frames from one calibration to the next attempt after a loss: a fit costs a
+    /// face-mesh run, and a face that keeps failing must not cost one every frame
+    /// (the encoder sets it to one second of frames; 0: try every frame).
+    pub min_gap_frames: usize,
 }
 
 impl Default for ReinitOptions {
@@ -29,6 +33,7 @@ impl Default for ReinitOptions {
             max_shift: 0.1,
             max_scale_change: 0.06,
             min_face_flag: 0.5,
+            min_gap_frames: 0,
         }
     }
 }
@@ -57,6 +62,8 @@ pub enum LostReason {
     Analysis { detail: String },
     /// The face mesh's face flag dropped below the threshold (or no face was found).
     FaceFlag { flag: Option<f32> },
+    /// The driver asked for a new fit (a re-anchor) while tracking was fine.
+    Requested,
 }
 
 /// Where the encoder stands.
@@ -94,6 +101,8 @@ pub enum CalibrationEvent {
     Lost { frame: usize, reason: LostReason },
     /// Lost and not found again in this frame.
     Searching { frame: usize, frames_lost: usize },
+    /// Lost, then tracked well again by motion analysis alone (no new fit).
+    Recovered { frame: usize, frames_lost: usize },
     /// Found and fitted again after a loss. `needs_texture`: the pose differs from the
     /// reference's, so a new reference texture (this frame) must be sent; otherwise the
     /// old reference stays valid and tracking restarts from `calibration`'s state.
@@ -116,6 +125,8 @@ pub struct CalibrationMachine {
     current: Option<Calibration>,
     /// Set on a loss: the calibrator's tracking state must be dropped before searching.
     reset_pending: bool,
+    /// Frame of the last (re)calibration.
+    last_calibration: usize,
 }
 
 impl CalibrationMachine {
@@ -128,6 +139,7 @@ impl CalibrationMachine {
             reference: None,
             current: None,
             reset_pending: false,
+            last_calibration: 0,
         }
     }
 
@@ -135,9 +147,20 @@ impl CalibrationMachine {
         &self.phase
     }
 
-    /// Whether this frame should be handed to the calibrator.
+    /// Whether the face needs a calibration (none yet, or lost).
     pub fn needs_calibration(&self) -> bool {
         !matches!(self.phase, Phase::Calibrated)
+    }
+
+    /// Whether frame `frame` should be handed to the calibrator: always while waiting
+    /// for the first face; after a loss, once [`ReinitOptions::min_gap_frames`] have
+    /// passed since the last calibration.
+    pub fn should_attempt(&self, frame: usize) -> bool {
+        match self.phase {
+            Phase::WaitingForFace { .. } => true,
+            Phase::Lost { .. } => frame >= self.last_calibration + self.options.min_gap_frames,
+            Phase::Calibrated => false,
+        }
     }
 
     pub fn reference(&self) -> Option<&Calibration> {
@@ -174,6 +197,7 @@ impl CalibrationMachine {
             }
             (Phase::WaitingForFace { .. }, Some(c)) => {
                 self.phase = Phase::Calibrated;
+                self.last_calibration = frame;
                 self.reference = Some(c.clone());
                 self.current = Some(c.clone());
                 CalibrationEvent::Calibrated {
@@ -202,6 +226,7 @@ impl CalibrationMachine {
                 }
                 self.current = Some(c.clone());
                 self.phase = Phase::Calibrated;
+                self.last_calibration = frame;
                 CalibrationEvent::Recalibrated {
                     frame,
                     calibration: Box::new(c),
@@ -221,6 +246,16 @@ impl CalibrationMachine {
     /// Motion analysis (or anything else) says the face is lost. Ignored unless calibrated.
     pub fn on_lost(&mut self, frame: usize, reason: LostReason) -> Option<CalibrationEvent> {
         matches!(self.phase, Phase::Calibrated).then(|| self.lose(frame, reason))
+    }
+
+    /// Motion analysis tracked frame `frame` well: a face that was lost and is tracked
+    /// again without a new fit counts as found (nothing is sent for it).
+    pub fn on_tracking(&mut self, frame: usize) -> Option<CalibrationEvent> {
+        let Phase::Lost { frames_lost, .. } = self.phase else {
+            return None;
+        };
+        self.phase = Phase::Calibrated;
+        Some(CalibrationEvent::Recovered { frame, frames_lost })
     }
 
     /// The face flag of this frame while calibrated (None: no face found at all).
@@ -251,7 +286,14 @@ impl CalibrationMachine {
         frame: &Frame,
         calibrator: &mut dyn Calibrator,
     ) -> Result<CalibrationEvent> {
-        if !self.needs_calibration() {
+        if !self.should_attempt(frame_index) {
+            if let Phase::Lost { frames_lost, .. } = &mut self.phase {
+                *frames_lost += 1;
+                return Ok(CalibrationEvent::Searching {
+                    frame: frame_index,
+                    frames_lost: *frames_lost,
+                });
+            }
             return Ok(CalibrationEvent::Tracking { frame: frame_index });
         }
         if self.take_reset() {
@@ -363,6 +405,39 @@ mod tests {
                 .map(|r| r.pose().rotation.y.to_degrees().round()),
             Some(15.0)
         );
+    }
+
+    #[test]
+    fn attempts_wait_for_the_gap_and_analysis_can_recover_alone() {
+        let mut m = CalibrationMachine::new(ReinitOptions {
+            min_gap_frames: 10,
+            ..ReinitOptions::default()
+        });
+        assert!(m.should_attempt(0));
+        m.on_calibration(0, Some(calibration(0.0, 0.0)));
+        assert!(!m.should_attempt(1));
+        m.on_lost(4, LostReason::Analysis { detail: "x".into() });
+        assert!(m.needs_calibration());
+        assert!(!m.should_attempt(9), "within the gap");
+        assert!(m.should_attempt(10));
+        assert!(matches!(
+            m.on_tracking(11),
+            Some(CalibrationEvent::Recovered { frame: 11, .. })
+        ));
+        assert!(!m.needs_calibration());
+        assert_eq!(m.on_tracking(12), None);
+        // A recalibration restarts the gap.
+        m.on_lost(20, LostReason::Analysis { detail: "x".into() });
+        assert!(matches!(
+            m.on_calibration(20, Some(calibration(0.0, 30.0))),
+            CalibrationEvent::Recalibrated {
+                needs_texture: true,
+                ..
+            }
+        ));
+        m.on_lost(21, LostReason::Analysis { detail: "x".into() });
+        assert!(!m.should_attempt(29));
+        assert!(m.should_attempt(30));
     }
 
     #[test]

@@ -4,31 +4,34 @@
 //! face; a documented table ([`mapping::MAPPING`]) says which landmarks each of 63
 //! Candide vertices corresponds to; a regularised Levenberg-Marquardt fit
 //! (`candide::fit`) estimates pose, scale, the 14 shape units and the animation units.
-//! The result is a [`Calibration`] (serde JSON). [`machine::CalibrationMachine`] is the
+//! The result is a [`Calibration`] (serde JSON). [`CalibrationMachine`] is the
 //! sans-IO re-initialisation logic (waiting for a face, calibrated, lost, re-fitted).
 //!
 //! Everything that runs the networks sits behind [`Calibrator`], so the tracker does not
 //! care where a fit came from (a test can hand it a synthetic one).
 
-pub mod fit;
-pub mod machine;
-pub mod mapping;
+mod fit;
+mod machine;
+mod mapping;
 
-pub use fit::{fit_to_landmarks, mapping_error, FitSettings, LandmarkFit, MappingError};
+pub use fit::{
+    distance_figures, fit_targets, fit_to_landmarks, mapping_error, target, FitSettings,
+    LandmarkFit, MappingError,
+};
 pub use machine::{CalibrationEvent, CalibrationMachine, LostReason, Phase, ReinitOptions};
 pub use mapping::{Correspondence, Region, MAPPING};
 
 use candide::{Camera, FaceState, Frame, ImagePoint, Model, Pose, ShapedFace};
-use facecodec_facemesh::{FaceTracker, FrameFormat, TrackerOptions};
+use facecodec_facemesh::{FaceTracker, TrackerOptions};
+use facecodec_video::VideoFormat;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
 
-/// Calibration errors are the crate's one error type.
-pub use crate::EncoderError as CalibrationError;
+use crate::EncoderError;
 
-pub type Result<T> = std::result::Result<T, CalibrationError>;
+type Result<T> = std::result::Result<T, EncoderError>;
 
 /// Version of the calibration file layout.
 pub const CALIBRATION_FORMAT: u32 = 1;
@@ -77,7 +80,7 @@ impl Calibration {
             || self.state.shape.len() != model.shape_units.len()
             || self.state.animation.len() != model.animation_units.len()
         {
-            return Err(CalibrationError::ModelMismatch {
+            return Err(EncoderError::ModelMismatch {
                 expected: format!("{} {expected}", model.version),
                 found: format!("{} {}", self.model_version, self.model_fingerprint),
             });
@@ -130,7 +133,8 @@ pub trait Calibrator {
 /// Options of [`MeshCalibrator`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct CalibratorOptions {
-    pub format: FrameFormat,
+    /// The video the frames come from (its pixel aspect and chroma siting matter).
+    pub format: VideoFormat,
     /// The camera; None: `Camera::for_frame(w, h, pixel aspect)`.
     pub camera: Option<Camera>,
     pub fit: FitSettings,
@@ -141,7 +145,7 @@ pub struct CalibratorOptions {
 impl Default for CalibratorOptions {
     fn default() -> Self {
         CalibratorOptions {
-            format: FrameFormat::default(),
+            format: VideoFormat::new(0, 0, (30, 1)),
             camera: None,
             fit: FitSettings::default(),
             min_face_flag: 0.5,
@@ -168,18 +172,19 @@ pub struct MeshCalibrator {
 }
 
 impl MeshCalibrator {
-    /// Loads the networks (a fraction of a second) for `model`.
-    /// The default calibrator for video of `format` (its pixel aspect and chroma siting).
-    pub fn for_video(model: Model, format: &crate::source::VideoFormat) -> Result<MeshCalibrator> {
+    /// The default calibrator for video of `format` (its pixel aspect and chroma siting);
+    /// loads the networks (a fraction of a second).
+    pub fn for_video(model: Model, format: &VideoFormat) -> Result<MeshCalibrator> {
         MeshCalibrator::new(
             model,
             CalibratorOptions {
-                format: format.frame_format(),
+                format: *format,
                 ..CalibratorOptions::default()
             },
         )
     }
 
+    /// Loads the networks (a fraction of a second) for `model`.
     pub fn new(model: Model, options: CalibratorOptions) -> Result<MeshCalibrator> {
         let tracker = FaceTracker::new(TrackerOptions {
             format: options.format,
@@ -239,7 +244,7 @@ impl MeshCalibrator {
             Camera::for_frame(
                 frame_size[0] as u32,
                 frame_size[1] as u32,
-                self.options.format.pixel_aspect,
+                self.options.format.pixel_aspect_f64(),
             )
         })
     }

@@ -3,10 +3,11 @@
 use candide::synthetic::{render_sequence, trajectory, GroundTruth, SyntheticConfig};
 use candide::{Auv, Model, ShapedFace};
 use clap::Parser;
-use facecodec_tests::draw::{contact_sheet, frame_to_rgb, mesh_overlay};
 use facecodec_tests::synth::Portrait;
-use facecodec_tests::video::{write_frame, y4m_encoder, VideoInfo};
 use facecodec_tests::ToolError;
+use facecodec_video::draw::{contact_sheet, mesh_overlay, upscale};
+use facecodec_video::rgb::to_rgb;
+use facecodec_video::{FrameSink, VideoFormat, Y4mSink};
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::PathBuf;
 
@@ -57,25 +58,9 @@ struct Args {
     lighting: f64,
 }
 
-fn parse_size(s: &str) -> Result<(usize, usize), ToolError> {
-    match s.to_ascii_lowercase().as_str() {
-        "qcif" => Ok((176, 144)),
-        "cif" => Ok((352, 288)),
-        other => {
-            let (w, h) = other
-                .split_once('x')
-                .ok_or_else(|| ToolError::Usage(format!("--size {s:?}: use qcif, cif or WxH")))?;
-            let parse = |v: &str| {
-                v.parse::<usize>()
-                    .map_err(|_| ToolError::Usage(format!("--size {s:?}: use qcif, cif or WxH")))
-            };
-            Ok((parse(w)?, parse(h)?))
-        }
-    }
-}
-
 fn run(args: Args) -> Result<(), ToolError> {
-    let (width, height) = parse_size(&args.size)?;
+    let (width, height) = facecodec_video::parse_size(&args.size)
+        .map_err(|_| ToolError::Usage(format!("--size {:?}: use qcif, cif or WxH", args.size)))?;
     if args.frames == 0 {
         return Err(ToolError::Usage("--frames must be at least 1".into()));
     }
@@ -98,19 +83,13 @@ fn run(args: Args) -> Result<(), ToolError> {
         portrait.placement_rms_px
     );
     let states = trajectory(&model, &portrait.camera, &portrait.base, &config)?;
-    let info = VideoInfo {
-        width,
-        height,
-        fps: [30, 1],
-        pixel_aspect: [1, 1],
-        siting: candide::ChromaSiting::Center,
-    };
+    let format = VideoFormat::new(width, height, (30, 1));
     let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())
     } else {
         Box::new(std::fs::File::create(&args.output)?)
     };
-    let mut encoder = y4m_encoder(BufWriter::new(sink), &info)?;
+    let mut y4m = Y4mSink::new(BufWriter::new(sink), &format)?;
     let sheet_frames = [0, args.frames / 2, args.frames - 1];
     let mut sheet_images = Vec::new();
     let face = ShapedFace::new(&model, &portrait.base.shape)?;
@@ -123,18 +102,14 @@ fn run(args: Args) -> Result<(), ToolError> {
         &states,
         &config,
         |index, frame| {
-            write_frame(&mut encoder, &frame)
+            y4m.write_frame(index as u64, &frame)
                 .map_err(|e| candide::CandideError::FrameSize(e.to_string()))?;
             if sheet_frames.contains(&index) && args.sheet.is_some() {
                 let points = face.project_state(&portrait.camera, &states[index])?;
                 let zoom = if width <= 200 { 3 } else { 2 };
-                let plain = image::imageops::resize(
-                    &frame_to_rgb(&frame),
-                    width as u32 * zoom,
-                    height as u32 * zoom,
-                    image::imageops::FilterType::Triangle,
-                );
-                sheet_images.push((plain, mesh_overlay(&frame, &model, &points, zoom)));
+                let siting = format.siting;
+                let plain = upscale(&to_rgb(&frame, siting), zoom);
+                sheet_images.push((plain, mesh_overlay(&frame, siting, &model, &points, zoom)));
             }
             if progress {
                 eprint!("\rframe {}/{}", index + 1, args.frames);
@@ -142,6 +117,7 @@ fn run(args: Args) -> Result<(), ToolError> {
             Ok(())
         },
     )?;
+    y4m.flush()?;
     if progress {
         eprintln!();
     }
@@ -153,7 +129,7 @@ fn run(args: Args) -> Result<(), ToolError> {
         &model,
         &portrait.camera,
         (width, height),
-        info.fps,
+        [format.fps.0, format.fps.1],
         &config,
         &portrait.base,
         &states,

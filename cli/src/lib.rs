@@ -1,0 +1,142 @@
+//! # facecodec-cli: the edges the programs share
+//!
+//! `encode`, `decode` and the tools write files, read model files and talk to a
+//! terminal the same way; that code lives here once.
+
+use std::fs::File;
+use std::io::{self, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+/// The Candide model: a `.wfm` file, or the embedded Candide-3.1.6.
+pub fn load_model(path: Option<&Path>) -> Result<candide::Model, String> {
+    let Some(p) = path else {
+        return Ok(candide::Model::candide3());
+    };
+    let bytes = std::fs::read(p).map_err(|e| format!("cannot read model {}: {e}", p.display()))?;
+    candide::Model::from_wfm(&bytes).map_err(|e| format!("model {}: {e}", p.display()))
+}
+
+/// Writes `value` as pretty JSON and a newline. `/dev/stderr` and `/dev/stdout` go
+/// through the process's own handles (reopening them would truncate a file they are
+/// redirected to, and two programs of a pipe would overwrite each other's lines).
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), String> {
+    let mut text =
+        serde_json::to_string_pretty(value).map_err(|e| format!("cannot write JSON: {e}"))?;
+    text.push('\n');
+    let result = match path.to_str() {
+        Some("/dev/stderr" | "/dev/fd/2" | "/proc/self/fd/2") => {
+            io::stderr().lock().write_all(text.as_bytes())
+        }
+        Some("/dev/stdout" | "/dev/fd/1" | "/proc/self/fd/1") => {
+            let mut out = io::stdout().lock();
+            out.write_all(text.as_bytes()).and_then(|_| out.flush())
+        }
+        _ => std::fs::write(path, text),
+    };
+    result.map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// When a program that reads its input from stdin is started in a terminal with
+/// nothing piped in, it would wait silently: say what it waits for.
+pub fn hint_if_stdin_is_a_terminal(program: &str, what: &str) {
+    if io::stdin().is_terminal() {
+        eprintln!(
+            "{program}: reading {what} from the terminal; pipe it in or name a file \
+             ({program} --help), Ctrl-D ends"
+        );
+    }
+}
+
+/// Where a program writes its main output: a file, created only when the first byte
+/// is written (an early error leaves no empty file behind), or stdout (`-` or none).
+pub struct Output {
+    target: Target,
+    path: Option<PathBuf>,
+}
+
+enum Target {
+    Pending,
+    File(io::BufWriter<File>),
+    Stdout(io::Stdout),
+}
+
+impl Output {
+    /// `path`: None or `-` for stdout. `binary`: the output is not text (a stream): a
+    /// terminal is refused here, before any work.
+    pub fn new(path: Option<&Path>, binary: bool, what: &str) -> Result<Output, String> {
+        let path = path.filter(|p| p.as_os_str() != "-").map(Path::to_path_buf);
+        if path.is_none() && binary && io::stdout().is_terminal() {
+            return Err(format!(
+                "the {what} would go to the terminal: give -o FILE or redirect stdout"
+            ));
+        }
+        Ok(Output {
+            target: if path.is_some() {
+                Target::Pending
+            } else {
+                Target::Stdout(io::stdout())
+            },
+            path,
+        })
+    }
+
+    /// Whether anything was written to a file (or the output is stdout).
+    pub fn is_open(&self) -> bool {
+        !matches!(self.target, Target::Pending)
+    }
+
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
+    }
+
+    fn open(&mut self) -> io::Result<&mut dyn Write> {
+        if let (Target::Pending, Some(p)) = (&self.target, &self.path) {
+            let file = File::create(p).map_err(|e| {
+                io::Error::new(e.kind(), format!("cannot create {}: {e}", p.display()))
+            })?;
+            self.target = Target::File(io::BufWriter::new(file));
+        }
+        Ok(match &mut self.target {
+            Target::File(f) => f,
+            Target::Stdout(s) => s,
+            Target::Pending => return Err(io::Error::other("no output")),
+        })
+    }
+}
+
+impl Write for Output {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.open()?.write(buf)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        match &mut self.target {
+            Target::Pending => Ok(()),
+            Target::File(f) => f.flush(),
+            Target::Stdout(s) => s.flush(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn files_appear_only_when_written() {
+        let dir = std::env::temp_dir().join(format!("facecodec-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("out.bin");
+        let _ = std::fs::remove_file(&p);
+        let mut o = Output::new(Some(&p), true, "stream").unwrap();
+        assert!(!p.exists());
+        assert!(!o.is_open());
+        o.write_all(b"abc").unwrap();
+        o.flush().unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"abc");
+        let j = dir.join("s.json");
+        write_json(&j, &serde_json::json!({"a": 1})).unwrap();
+        assert!(std::fs::read_to_string(&j).unwrap().ends_with("}\n"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,72 @@
+//! The command line of `decode`: its options and its help.
+
+use clap::Parser;
+use std::path::PathBuf;
+
+const LONG_ABOUT: &str = "\
+Decodes a facecodec stream into video: the Candide-3 face model, textured with the
+reference frame carried in the stream, is animated with the decoded head pose and
+animation units, frame by frame.
+
+Input: a stream file, or '-' / nothing for stdin; it is decoded incrementally, so the
+decoder can sit at the end of a pipe. Output: y4m (to -o or stdout) with the input's frame
+count, size, frame rate, pixel aspect and chroma siting as carried in the stream header,
+and/or one PNG per frame with --png DIR. An output file appears only once there is a
+frame to write. A one-line summary goes to stderr (-q: none).
+
+Damage is not fatal: a corrupt packet mid-stream is skipped, the frames it carried are
+concealed, a line on stderr says so, and what decoded is kept (exit status 1). A stream
+with a texture and no parameters shows the texture. Fatal (exit 1, one line on stderr,
+no output): input that is not a facecodec stream, a stream made with another face
+model, a stream with nothing to show (cut before its texture).";
+
+const AFTER_LONG_HELP: &str = "\
+Examples:
+  decode clip.fcdc -o clip.y4m
+  encode carphone_qcif.yuv | decode > out.y4m
+  decode clip.fcdc --png frames/                         # frames/frame0000.png ...
+  decode clip.fcdc -o out.y4m --reference clip.y4m --stats stats.json
+  decode clip.fcdc -o out.y4m --reference clip_qcif.yuv  # raw: size from the name or the stream
+  decode clip.fcdc --model my_candide.wfm -o out.y4m     # the encoder's --model file
+  decode clip.fcdc -o out.y4m --parameters shown.csv     # per-frame head pose and AUs
+
+--stats writes JSON (one object, newline-terminated): frames, concealed frames, damage
+reports, decode speed, a checksum of the decoded parameters, and with --reference
+ORIGINAL the quality of every frame: frame_psnr_db (mean Y-PSNR over the frame) and
+face_psnr_db (mean Y-PSNR inside the face oval of the 468-point mesh found on the
+original frame, over the frames with a face, frame 0 included), each frame capped at
+99 dB. A reference that does not match the stream (another size, fewer frames, another
+video) is reported and its figures left out; the video is decoded all the same.
+
+Exit status: 0 a clean stream decoded, 1 damage (output kept) or no stream (no output),
+2 bad options.";
+
+#[derive(Debug, Parser)]
+#[command(name = "decode", version, about = "Decode a facecodec stream into y4m or PNG frames", long_about = LONG_ABOUT, after_long_help = AFTER_LONG_HELP)]
+pub struct Args {
+    /// The stream ('-' or absent: stdin).
+    pub input: Option<PathBuf>,
+    /// Output y4m ('-' or absent: stdout, unless --png is given).
+    #[arg(short, long, value_name = "OUTPUT.y4m")]
+    pub output: Option<PathBuf>,
+    /// Writes every frame as DIR/frameNNNN.png.
+    #[arg(long, value_name = "DIR")]
+    pub png: Option<PathBuf>,
+    /// The Candide model file (.wfm) the encoder used (default: the embedded Candide-3).
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+    /// The original video (.y4m, or raw .yuv sized by its name or the stream), for PSNR
+    /// in the summary and --stats.
+    #[arg(long, value_name = "ORIGINAL")]
+    pub reference: Option<PathBuf>,
+    /// Writes the decoder's figures as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub stats: Option<PathBuf>,
+    /// Writes the decoded parameters of every output frame as CSV (the columns of
+    /// `encode --parameters`: frame, 3 rotations in rad, 3 translations in pel, AUs).
+    #[arg(long, value_name = "FILE.csv")]
+    pub parameters: Option<PathBuf>,
+    /// No summary on stderr (damage reports and errors still).
+    #[arg(short, long)]
+    pub quiet: bool,
+}

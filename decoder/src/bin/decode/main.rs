@@ -1,0 +1,239 @@
+//! `decode`: a facecodec stream → y4m video or PNG frames. Argument parsing, the input,
+//! the sinks (opened when the first frame comes) and the figures; decoding and its
+//! damage policy are the library's [`Decoder`].
+
+mod args;
+mod reference;
+
+use args::Args;
+use clap::Parser;
+use facecodec_cli::{hint_if_stdin_is_a_terminal, load_model, write_json, Output};
+use facecodec_decoder::{parameter_checksum, DecodeSummary, Decoder, Output as Decoded};
+use facecodec_quality::QualitySummary;
+use facecodec_video::{FrameSink, PngSink, VideoFormat, Y4mSink};
+use reference::Reference;
+use serde::Serialize;
+use std::io::{IsTerminal, Read};
+use std::time::Instant;
+
+#[derive(Debug, Serialize)]
+struct DecodeStats {
+    frames: u64,
+    width: u32,
+    height: u32,
+    fps: f64,
+    stream_bytes: u64,
+    concealed_frames: u64,
+    repeated_frames: u64,
+    dropped_frames: u64,
+    damage_reports: u64,
+    truncated: bool,
+    decode_fps: f64,
+    /// FNV-1a of the decoded parameter vectors (f32 LE), hex.
+    parameter_checksum: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame_psnr_db: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    face_psnr_db: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    quality: Option<QualitySummary>,
+}
+
+/// Why `decode` stops: a sentence and an exit status (1: input or output, 2: options).
+struct Failure(i32, String);
+
+impl<E: std::fmt::Display> From<E> for Failure {
+    fn from(e: E) -> Failure {
+        Failure(1, e.to_string())
+    }
+}
+
+fn main() {
+    let args = Args::parse();
+    let code = match run(&args) {
+        Ok(clean) => i32::from(!clean),
+        Err(Failure(code, message)) => {
+            eprintln!("decode: {message}");
+            code
+        }
+    };
+    std::process::exit(code);
+}
+
+/// What the decode writes to, opened as frames come.
+struct Sinks {
+    y4m: Option<Output>,
+    sinks: Vec<Box<dyn FrameSink>>,
+    format: Option<VideoFormat>,
+    reference: Option<Reference>,
+    values: Vec<Vec<f32>>,
+}
+
+impl Sinks {
+    fn take(&mut self, out: Decoded, args: &Args) -> Result<(), Failure> {
+        match out {
+            Decoded::Header(h) => {
+                let format = VideoFormat {
+                    width: h.width as usize,
+                    height: h.height as usize,
+                    fps: h.fps,
+                    pixel_aspect: h.pixel_aspect,
+                    siting: h.chroma_siting,
+                };
+                if self.format.is_none() {
+                    if let Some(p) = &args.reference {
+                        self.reference = Some(Reference::open(p, &h, &format));
+                    }
+                }
+                self.format = Some(format);
+            }
+            Decoded::Frame(f) => {
+                if let (true, Some(format)) = (self.sinks.is_empty(), &self.format) {
+                    if let Some(w) = self.y4m.take() {
+                        self.sinks.push(Box::new(Y4mSink::new(w, format)?));
+                    }
+                    if let Some(dir) = &args.png {
+                        self.sinks.push(Box::new(PngSink::new(dir, format)?));
+                    }
+                }
+                for s in &mut self.sinks {
+                    s.write_frame(f.index, &f.frame)?;
+                }
+                if let Some(r) = &mut self.reference {
+                    r.add(f.index, &f.frame);
+                }
+                self.values.push(f.values);
+            }
+            Decoded::Notice(n) => eprintln!("decode: {n}"),
+        }
+        Ok(())
+    }
+}
+
+/// Ok(true): a clean stream decoded; Ok(false): damaged, the output kept.
+fn run(args: &Args) -> Result<bool, Failure> {
+    let model = load_model(args.model.as_deref())?;
+    let mut input: Box<dyn Read> = match &args.input {
+        Some(p) if p.as_os_str() != "-" => Box::new(
+            std::fs::File::open(p).map_err(|e| format!("cannot open {}: {e}", p.display()))?,
+        ),
+        _ => {
+            hint_if_stdin_is_a_terminal("decode", "a stream");
+            Box::new(std::io::stdin().lock())
+        }
+    };
+    let y4m = match (&args.output, &args.png) {
+        (None, Some(_)) => None,
+        (o, _) => Some(Output::new(o.as_deref(), true, "video").map_err(|e| Failure(2, e))?),
+    };
+    let mut sinks = Sinks {
+        y4m,
+        sinks: Vec::new(),
+        format: None,
+        reference: None,
+        values: Vec::new(),
+    };
+    let mut decoder = Decoder::new(model);
+    let progress = std::io::stderr().is_terminal() && !args.quiet;
+    let start = Instant::now();
+    let mut buf = vec![0u8; 1 << 14];
+    let mut stream_bytes = 0u64;
+    loop {
+        let n = match input.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(format!("cannot read the stream: {e}").into()),
+        };
+        stream_bytes += n as u64;
+        decoder.send_bytes(&buf[..n]);
+        while let Some(out) = decoder.receive()? {
+            sinks.take(out, args)?;
+        }
+        // A pipe consumer gets every complete frame now.
+        for s in &mut sinks.sinks {
+            s.flush()?;
+        }
+        let frames = sinks.values.len();
+        if progress && frames > 0 {
+            let t = start.elapsed().as_secs_f64().max(1e-9);
+            eprint!("\rdecode: {frames} frames, {:.1} fps   ", frames as f64 / t);
+        }
+    }
+    decoder.end_of_input();
+    while let Some(out) = decoder.receive()? {
+        sinks.take(out, args)?;
+    }
+    for s in &mut sinks.sinks {
+        s.flush()?;
+    }
+    if progress {
+        eprint!("\r");
+    }
+    let summary = decoder.outcome()?;
+    let header = decoder.header().cloned().ok_or("no stream header")?;
+    let frames = sinks.values.len() as u64;
+    let quality = sinks.reference.as_mut().and_then(|r| r.summary(frames));
+    let stats = DecodeStats {
+        frames,
+        width: header.width,
+        height: header.height,
+        fps: header.fps_f64(),
+        stream_bytes,
+        concealed_frames: summary.concealed_frames,
+        repeated_frames: summary.repeated_frames,
+        dropped_frames: summary.dropped_frames,
+        damage_reports: summary.damage_reports,
+        truncated: summary.truncated,
+        decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),
+        parameter_checksum: format!(
+            "{:016x}",
+            parameter_checksum(sinks.values.iter().map(Vec::as_slice))
+        ),
+        frame_psnr_db: quality.as_ref().map(|q| q.frame_psnr_db),
+        face_psnr_db: quality.as_ref().and_then(|q| q.face_psnr_db),
+        quality,
+    };
+    if let Some(p) = &args.parameters {
+        let mut csv = facecodec_protocol::parameters_csv_header(&header.aus);
+        for (index, values) in sinks.values.iter().enumerate() {
+            csv.push_str(&facecodec_protocol::parameters_csv_row(
+                index as u64,
+                values,
+            ));
+        }
+        std::fs::write(p, csv).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+    }
+    if !args.quiet {
+        eprintln!("decode: {}", summary_line(&stats, &summary));
+    }
+    if let Some(p) = &args.stats {
+        write_json(p, &stats)?;
+    }
+    Ok(!summary.damaged())
+}
+
+fn summary_line(s: &DecodeStats, summary: &DecodeSummary) -> String {
+    let mut line = format!(
+        "{} frames {}x{} at {:.2} fps, {:.0} fps decoded",
+        s.frames, s.width, s.height, s.fps, s.decode_fps
+    );
+    if let Some(q) = &s.quality {
+        match q.face_psnr_db {
+            Some(face) => line += &format!(", face {face:.2} dB"),
+            None => line += ", no face found on the reference",
+        }
+        line += &format!(", frame {:.2} dB", q.frame_psnr_db);
+    }
+    if summary.damaged() {
+        line += &format!(
+            "; damaged: {} frames concealed, {} repeated, {} dropped, {} damage reports{}",
+            summary.concealed_frames,
+            summary.repeated_frames,
+            summary.dropped_frames,
+            summary.damage_reports,
+            if summary.truncated { ", truncated" } else { "" }
+        );
+    }
+    line
+}

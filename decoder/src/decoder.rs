@@ -1,0 +1,632 @@
+//! The decoder state machine.
+
+use candide::{Frame, Model};
+use facecodec_protocol::{
+    decode_packet, DecoderEvent, FrameOrigin, Header, Limits, ProtocolError, StreamDecoder,
+    StreamEvent, StreamReader,
+};
+use facecodec_synthesis::{SynthesisError, Synthesizer};
+use std::collections::VecDeque;
+
+/// The one error type of the decoder crate: what makes a stream undecodable. Damage is
+/// never an error (it is a [`Notice`]).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DecodeError {
+    /// Another face model or major version, or a header that does not parse.
+    #[error("{0}")]
+    Protocol(#[from] ProtocolError),
+    #[error("{0}")]
+    Synthesis(#[from] SynthesisError),
+    #[error(
+        "the stream's frames are {width}x{height}, more than this decoder accepts ({limit} pels)"
+    )]
+    TooLarge { width: u32, height: u32, limit: u64 },
+    #[error("not a facecodec stream (it starts with {0:02x?}, a stream starts with \"FCDC\")")]
+    NotAStream([u8; 4]),
+    #[error("no stream header found: the input is empty, not a facecodec stream, or cut before its header")]
+    NoHeader,
+    #[error(
+        "nothing to show: the stream has a header but neither a reference texture nor any \
+         frame (it is cut or damaged before its texture)"
+    )]
+    NothingToShow,
+}
+
+pub type Result<T, E = DecodeError> = std::result::Result<T, E>;
+
+/// How an output frame came about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Origin {
+    /// From the protocol (coded, interpolated, refresh, held or concealed values).
+    Stream(FrameOrigin),
+    /// Not delivered by the protocol (long gap, missing tail): the last frame repeated,
+    /// or the reference texture when no frame came before.
+    Repeated,
+}
+
+/// One output frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodedFrame {
+    pub index: u64,
+    pub frame: Frame,
+    /// The parameter vector (6 pose + one per AU of the header) it was rendered with.
+    pub values: Vec<f32>,
+    pub origin: Origin,
+}
+
+/// Something the user should hear about; none of it is fatal.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Notice {
+    /// Frames concealed by the protocol (lost or corrupt parameter data).
+    Concealed {
+        first: u64,
+        count: u64,
+        reason: String,
+    },
+    /// Corrupt bytes skipped, a texture that did not decode, etc.
+    Damaged(String),
+    /// Frames rendered before any reference texture arrived (flat grey texture).
+    NoTexture { frame: u64 },
+    /// Frames the stream did not deliver: the last frame repeated (`texture`: no frame
+    /// came before, the reference texture is shown).
+    Repeated {
+        first: u64,
+        count: u64,
+        texture: bool,
+    },
+    /// A gap too long to fill: these frames are not output.
+    Dropped { first: u64, count: u64 },
+    /// A new calibration applies from this frame.
+    Recalibrated { frame: u64 },
+    /// The input ends inside a packet.
+    Truncated { frames: u64 },
+}
+
+impl std::fmt::Display for Notice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let last = |first: u64, count: u64| first + count.saturating_sub(1);
+        match self {
+            Notice::Concealed {
+                first,
+                count,
+                reason,
+            } => write!(
+                f,
+                "concealed frames {first}..{} ({reason})",
+                last(*first, *count)
+            ),
+            Notice::Damaged(what) => write!(f, "skipped damage: {what}"),
+            Notice::NoTexture { frame } => write!(
+                f,
+                "no reference texture before frame {frame}: rendering on grey"
+            ),
+            Notice::Repeated {
+                first,
+                count,
+                texture: false,
+            } => write!(
+                f,
+                "frames {first}..{} missing from the stream: last frame repeated",
+                last(*first, *count)
+            ),
+            Notice::Repeated {
+                first,
+                count,
+                texture: true,
+            } => write!(
+                f,
+                "frames {first}..{} missing from the stream: the reference texture is shown",
+                last(*first, *count)
+            ),
+            Notice::Dropped { first, count } => {
+                write!(
+                    f,
+                    "{count} frames from {first} missing from the stream: not output"
+                )
+            }
+            Notice::Recalibrated { frame } => write!(f, "recalibration at frame {frame}"),
+            Notice::Truncated { frames } => write!(
+                f,
+                "truncated stream: the input ends inside a packet after {frames} frames"
+            ),
+        }
+    }
+}
+
+/// What [`Decoder::receive`] yields, in stream order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// The stream header (first, and on a changed header): sinks open here.
+    Header(Box<Header>),
+    Frame(DecodedFrame),
+    Notice(Notice),
+}
+
+/// Largest frame the decoder renders by default (pels): 4096 × 2304.
+pub const DEFAULT_MAX_PIXELS: u64 = 4096 * 2304;
+/// Most frames repeated to fill one gap by default (60 s at 30 fps).
+pub const DEFAULT_MAX_FILL: u64 = 1800;
+
+/// Limits against hostile streams.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecoderConfig {
+    /// Largest frame (pels) accepted.
+    pub max_pixels: u64,
+    /// Most frames repeated to fill one gap (or the tail up to the End count).
+    pub max_fill: u64,
+    /// Packet limits (SPEC §3.2).
+    pub limits: Limits,
+}
+
+impl Default for DecoderConfig {
+    fn default() -> Self {
+        DecoderConfig {
+            max_pixels: DEFAULT_MAX_PIXELS,
+            max_fill: DEFAULT_MAX_FILL,
+            limits: Limits::default(),
+        }
+    }
+}
+
+/// What a decode did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct DecodeSummary {
+    pub frames: u64,
+    pub header: bool,
+    pub texture: bool,
+    pub concealed_frames: u64,
+    pub repeated_frames: u64,
+    pub dropped_frames: u64,
+    pub damage_reports: u64,
+    pub recalibrations: u64,
+    pub truncated: bool,
+}
+
+impl DecodeSummary {
+    /// Whether the stream was damaged or incomplete (the output is kept, but it is not
+    /// what the encoder sent).
+    pub fn damaged(&self) -> bool {
+        self.truncated
+            || self.damage_reports > 0
+            || self.concealed_frames > 0
+            || self.repeated_frames > 0
+            || self.dropped_frames > 0
+    }
+}
+
+/// Frames still to repeat: indices `next..end`.
+#[derive(Debug, Clone)]
+struct Fill {
+    next: u64,
+    end: u64,
+    frame: DecodedFrame,
+}
+
+/// The decoder of one stream.
+pub struct Decoder {
+    model: Model,
+    config: DecoderConfig,
+    stream: StreamDecoder,
+    /// Datagram mode: whole packets, no signature.
+    packets: bool,
+    header: Option<Header>,
+    synth: Option<Synthesizer>,
+    next_index: u64,
+    last: Option<DecodedFrame>,
+    warned_no_texture: bool,
+    pending: VecDeque<Output>,
+    fill: Option<Fill>,
+    /// A frame event waiting for its fill to be output first.
+    after_fill: Option<(u64, Vec<f32>, FrameOrigin)>,
+    input_ended: bool,
+    finalised: bool,
+    failed: bool,
+    summary: DecodeSummary,
+}
+
+impl Decoder {
+    /// A decoder for a file or pipe stream (starting with the signature).
+    pub fn new(model: Model) -> Decoder {
+        Decoder::with_config(model, DecoderConfig::default(), false)
+    }
+
+    /// A decoder for whole packets arriving one by one ([`Decoder::send_packet`]):
+    /// datagrams, which carry no signature.
+    pub fn for_packets(model: Model) -> Decoder {
+        Decoder::with_config(model, DecoderConfig::default(), true)
+    }
+
+    /// With limits; `packets`: datagram mode (no signature).
+    pub fn with_config(model: Model, config: DecoderConfig, packets: bool) -> Decoder {
+        let reader = if packets {
+            let mut r = StreamReader::without_signature();
+            r.set_limits(config.limits);
+            r
+        } else {
+            StreamReader::with_limits(config.limits)
+        };
+        Decoder {
+            stream: StreamDecoder::with_reader(&model, reader),
+            model,
+            config,
+            packets,
+            header: None,
+            synth: None,
+            next_index: 0,
+            last: None,
+            warned_no_texture: false,
+            pending: VecDeque::new(),
+            fill: None,
+            after_fill: None,
+            input_ended: false,
+            finalised: false,
+            failed: false,
+            summary: DecodeSummary::default(),
+        }
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    pub fn header(&self) -> Option<&Header> {
+        self.header.as_ref()
+    }
+
+    /// Frames output so far.
+    pub fn frames_out(&self) -> u64 {
+        self.summary.frames
+    }
+
+    /// The figures so far.
+    pub fn summary(&self) -> &DecodeSummary {
+        &self.summary
+    }
+
+    /// Stream bytes, in any chunks.
+    pub fn send_bytes(&mut self, bytes: &[u8]) {
+        self.stream.push_bytes(bytes);
+    }
+
+    /// One whole packet (a datagram). A packet that does not parse is damage.
+    pub fn send_packet(&mut self, packet: &[u8]) {
+        if !self.packets {
+            // In a byte stream a packet is just bytes.
+            self.stream.push_bytes(packet);
+            return;
+        }
+        match decode_packet(packet) {
+            Ok(p) => {
+                if let Err(e) = self.stream.push_packet(p) {
+                    self.pending
+                        .push_back(Output::Notice(Notice::Damaged(e.to_string())));
+                    self.summary.damage_reports += 1;
+                }
+            }
+            Err(e) => {
+                self.summary.damage_reports += 1;
+                self.pending
+                    .push_back(Output::Notice(Notice::Damaged(format!("datagram: {e}"))));
+            }
+        }
+    }
+
+    /// No more input will come: the rest is decoded, missing frames up to the header's
+    /// frame count are repeated.
+    pub fn end_of_input(&mut self) {
+        self.input_ended = true;
+        self.stream.end_of_input();
+    }
+
+    /// The next output, or None when more input is needed (or, after `end_of_input`,
+    /// the stream is over). An error stops decoding for good.
+    pub fn receive(&mut self) -> Result<Option<Output>> {
+        loop {
+            if let Some(o) = self.pending.pop_front() {
+                return Ok(Some(o));
+            }
+            if let Some(f) = self.next_fill() {
+                return Ok(Some(Output::Frame(f)));
+            }
+            if let Some((index, values, origin)) = self.after_fill.take() {
+                self.frame(index, values, origin)?;
+                continue;
+            }
+            if self.failed {
+                return Ok(None);
+            }
+            let event = match self.stream.poll() {
+                Ok(Some(e)) => e,
+                Ok(None) => {
+                    if self.input_ended && !self.finalised {
+                        self.finalised = true;
+                        self.finalise();
+                        continue;
+                    }
+                    return Ok(None);
+                }
+                Err(e) => {
+                    self.failed = true;
+                    return Err(e.into());
+                }
+            };
+            if let Err(e) = self.event(event) {
+                self.failed = true;
+                return Err(e);
+            }
+        }
+    }
+
+    /// After the end of input and the last output: the summary, or why the stream
+    /// gave nothing to show.
+    pub fn outcome(&self) -> Result<DecodeSummary> {
+        if !self.summary.header {
+            return Err(DecodeError::NoHeader);
+        }
+        if self.summary.frames == 0 && self.input_ended {
+            return Err(DecodeError::NothingToShow);
+        }
+        Ok(self.summary.clone())
+    }
+
+    fn notice(&mut self, n: Notice) {
+        match &n {
+            Notice::Concealed { count, .. } => self.summary.concealed_frames += count,
+            Notice::Repeated { count, .. } => self.summary.repeated_frames += count,
+            Notice::Dropped { count, .. } => self.summary.dropped_frames += count,
+            Notice::Damaged(_) => self.summary.damage_reports += 1,
+            Notice::Recalibrated { .. } => self.summary.recalibrations += 1,
+            Notice::Truncated { .. } => self.summary.truncated = true,
+            Notice::NoTexture { .. } => {}
+        }
+        self.pending.push_back(Output::Notice(n));
+    }
+
+    fn event(&mut self, event: StreamEvent) -> Result<()> {
+        match event {
+            StreamEvent::Header(h) => self.set_header(*h)?,
+            StreamEvent::Texture { frame, .. } => {
+                if let Some(s) = &mut self.synth {
+                    // A texture of another size is damage, not a reason to stop.
+                    match s.set_texture(frame) {
+                        Ok(()) => self.summary.texture = true,
+                        Err(e) => self.notice(Notice::Damaged(e.to_string())),
+                    }
+                }
+            }
+            StreamEvent::Parameters(p) => self.parameters(p)?,
+            StreamEvent::Damaged(e) => match e {
+                ProtocolError::BadMagic(m) => return Err(DecodeError::NotAStream(m)),
+                ProtocolError::UnexpectedEof { .. } => self.summary.truncated = true,
+                ProtocolError::Corrupt { cause, .. }
+                    if matches!(*cause, ProtocolError::UnexpectedEof { .. }) =>
+                {
+                    self.summary.truncated = true;
+                }
+                e => self.notice(Notice::Damaged(e.to_string())),
+            },
+            StreamEvent::Other(_) => {}
+        }
+        Ok(())
+    }
+
+    fn set_header(&mut self, h: Header) -> Result<()> {
+        h.check_model(&self.model)?;
+        let pels = h.width as u64 * h.height as u64;
+        if pels > self.config.max_pixels {
+            return Err(DecodeError::TooLarge {
+                width: h.width,
+                height: h.height,
+                limit: self.config.max_pixels,
+            });
+        }
+        match &mut self.synth {
+            Some(s) => s.set_header(&h)?,
+            None => self.synth = Some(Synthesizer::new(self.model.clone(), &h)?),
+        }
+        if self.header.is_some() {
+            // A new session in the same stream: frame indices restart.
+            self.next_index = 0;
+            self.last = None;
+            self.fill = None;
+        }
+        self.summary.header = true;
+        self.summary.texture = self.synth.as_ref().is_some_and(Synthesizer::has_texture);
+        self.header = Some(h.clone());
+        self.pending.push_back(Output::Header(Box::new(h)));
+        Ok(())
+    }
+
+    fn parameters(&mut self, event: DecoderEvent) -> Result<()> {
+        match event {
+            DecoderEvent::Frame {
+                index,
+                values,
+                origin,
+            } => {
+                if index < self.next_index {
+                    return Ok(()); // stale or duplicate
+                }
+                if index > self.next_index {
+                    self.fill_to(index);
+                    if self.fill.is_some() {
+                        // The frame comes after the repeated ones.
+                        self.after_fill = Some((index, values, origin));
+                        return Ok(());
+                    }
+                    if index < self.next_index {
+                        return Ok(());
+                    }
+                }
+                self.frame(index, values, origin)?;
+            }
+            DecoderEvent::Concealed {
+                first,
+                count,
+                reason,
+            } => self.notice(Notice::Concealed {
+                first,
+                count,
+                reason,
+            }),
+            DecoderEvent::Ignored { reason } => {
+                self.notice(Notice::Damaged(format!("ignored: {reason}")))
+            }
+            DecoderEvent::Recalibrated(r) => {
+                let applied = self
+                    .synth
+                    .as_mut()
+                    .is_some_and(|s| s.recalibrate(r.model_scale, &r.shape, &r.state));
+                if applied {
+                    self.notice(Notice::Recalibrated {
+                        frame: r.frame_index,
+                    });
+                } else {
+                    self.notice(Notice::Damaged(
+                        "recalibration that does not fit the model: ignored".into(),
+                    ));
+                }
+            }
+            DecoderEvent::Ended { frame_count } => self.fill_to(frame_count),
+        }
+        Ok(())
+    }
+
+    /// Renders and outputs frame `index` (the next one).
+    fn frame(&mut self, index: u64, values: Vec<f32>, origin: FrameOrigin) -> Result<()> {
+        if index < self.next_index {
+            return Ok(());
+        }
+        let Some(synth) = &mut self.synth else {
+            return Err(DecodeError::NoHeader);
+        };
+        if !synth.has_texture() && !self.warned_no_texture {
+            self.warned_no_texture = true;
+            self.notice(Notice::NoTexture { frame: index });
+        }
+        let Some(synth) = &mut self.synth else {
+            return Err(DecodeError::NoHeader);
+        };
+        let frame = synth.render(&values)?;
+        let f = DecodedFrame {
+            index,
+            frame,
+            values,
+            origin: Origin::Stream(origin),
+        };
+        self.emit(f.clone());
+        self.pending.push_back(Output::Frame(f));
+        Ok(())
+    }
+
+    fn emit(&mut self, frame: DecodedFrame) {
+        self.next_index = frame.index + 1;
+        self.summary.frames += 1;
+        self.last = Some(frame);
+    }
+
+    /// Plans the repetition of the frames before `index` that were not output: the
+    /// last frame, or the texture at the base state when none came before.
+    fn fill_to(&mut self, index: u64) {
+        if index <= self.next_index {
+            return;
+        }
+        let first = self.next_index;
+        let count = index - first;
+        if count > self.config.max_fill {
+            self.notice(Notice::Dropped { first, count });
+            self.next_index = index;
+            return;
+        }
+        let (frame, texture) = match &self.last {
+            Some(last) => (last.clone(), false),
+            None => {
+                // Nothing decoded yet: show the reference texture, if there is one.
+                let Some(s) = self.synth.as_mut().filter(|s| s.has_texture()) else {
+                    self.notice(Notice::Dropped { first, count });
+                    self.next_index = index;
+                    return;
+                };
+                let base = s.base().to_vec();
+                let Ok(picture) = s.render(&base) else {
+                    self.notice(Notice::Dropped { first, count });
+                    self.next_index = index;
+                    return;
+                };
+                (
+                    DecodedFrame {
+                        index: first,
+                        frame: picture,
+                        values: base,
+                        origin: Origin::Repeated,
+                    },
+                    true,
+                )
+            }
+        };
+        self.notice(Notice::Repeated {
+            first,
+            count,
+            texture,
+        });
+        self.fill = Some(Fill {
+            next: first,
+            end: index,
+            frame,
+        });
+    }
+
+    fn next_fill(&mut self) -> Option<DecodedFrame> {
+        let fill = self.fill.as_mut()?;
+        if fill.next >= fill.end {
+            self.fill = None;
+            return None;
+        }
+        let mut f = fill.frame.clone();
+        f.index = fill.next;
+        f.origin = Origin::Repeated;
+        fill.next += 1;
+        if fill.next >= fill.end {
+            self.fill = None;
+        }
+        self.emit(f.clone());
+        Some(f)
+    }
+
+    /// The end: frames up to the header's count that never came are repeated (the
+    /// texture alone gives one frame when the count is unknown); a cut is reported.
+    fn finalise(&mut self) {
+        let something = self.summary.frames > 0 || self.summary.texture;
+        if let (Some(h), true) = (&self.header, something) {
+            let target = match h.frame_count {
+                Some(n) => n as u64,
+                None if self.summary.frames == 0 => 1,
+                None => 0,
+            };
+            self.fill_to(target);
+        }
+        // With nothing to show, the outcome's error says it all.
+        if self.summary.truncated && something {
+            let frames = self.summary.frames + self.fill.as_ref().map_or(0, |f| f.end - f.next);
+            self.pending
+                .push_back(Output::Notice(Notice::Truncated { frames }));
+        }
+    }
+}
+
+/// FNV-1a over the little-endian bytes of every value of every frame, in order: a
+/// checksum of decoded parameters for recorded-stream tests.
+pub fn parameter_checksum<'a>(frames: impl IntoIterator<Item = &'a [f32]>) -> u64 {
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for values in frames {
+        for v in values {
+            for b in v.to_le_bytes() {
+                hash ^= b as u64;
+                hash = hash.wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+    }
+    hash
+}

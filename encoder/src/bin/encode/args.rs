@@ -1,0 +1,110 @@
+//! The command line of `encode`: its options and its help.
+
+use clap::Parser;
+use facecodec_encoder::{MAX_BITRATE_BPS, MIN_BITRATE_BPS};
+use std::path::PathBuf;
+
+const LONG_ABOUT: &str = "\
+Encodes a talking-head video into a facecodec stream of a few hundred bit/s.
+
+The first frame with a face is calibrated (Candide-3 fitted to it, automatically or from
+--calibration) and sent once as the reference texture (about 3 KB at QCIF, 8 KB at CIF
+and above); then every frame's head pose and facial animation units are estimated by
+optical flow and sent, quantised and arithmetic-coded, under a rate control that holds
+--bitrate over every 2-s window. The decoder (`decode`) animates the model textured
+with the reference frame.
+
+What the rate means: --bitrate counts everything after the start-up texture. On a short
+clip the texture dominates the total (a 1-s QCIF clip at 1000 bit/s is about 26 kbit/s
+in all); over a call it is paid once (a minute at 1000 bit/s: about 1.4 kbit/s in all).
+
+Input: a .y4m file, a raw planar 4:2:0 (I420) .yuv file, or '-' / nothing for stdin
+(y4m or raw, recognised by the YUV4MPEG2 signature). Raw input needs a frame size:
+--size WxH, or a token of the file name such as 'qcif' (176x144), 'cif' (352x288) or
+'320x240' (carphone_qcif.yuv is 176x144). Output: the stream, to -o or stdout (never a
+terminal). A one-line summary goes to stderr (-q: none).";
+
+const AFTER_LONG_HELP: &str = "\
+Examples:
+  encode carphone_qcif.yuv -o carphone.fcdc               # size from the name, 30 fps
+  encode clip.yuv --size 176x144 --fps 29.97 -o clip.fcdc
+  encode talk.y4m --bitrate 600 --stats stats.json -o talk.fcdc
+  encode talk.y4m --parameters sent.csv -o talk.fcdc    # per-frame head pose and AUs
+  encode talk.y4m --write-calibration talk.calib.json -o talk.fcdc   # keep the fit
+  encode talk.y4m --calibration talk.calib.json -o talk.fcdc         # reuse it (no networks)
+  encode carphone_qcif.yuv | decode > out.y4m                         # straight to video
+  ffmpeg -i in.mp4 -f yuv4mpegpipe - | encode - > out.fcdc
+  ffmpeg -i in.y4m -f rawvideo -pix_fmt yuv420p carphone_qcif.yuv    # make a raw file
+
+--stats writes JSON (one object, newline-terminated): frames, header_bytes,
+texture_bytes (the start-up texture), parameter_bits, parameter_bitrate_bps,
+total_bytes, total_bitrate_bps (all bytes over the duration), after_texture_bitrate_bps,
+the rate controller's figures (coded/skipped frames, mean q, largest 2-s window) and
+tracking.
+
+Exit status: 0 done, 1 the input or an output failed (one line says why), 2 bad
+options.";
+
+/// Parses `--bitrate`: a number of bit/s the rate control can hold.
+fn bitrate(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of bit/s (e.g. 600)"))?;
+    if !(v.is_finite() && (MIN_BITRATE_BPS..=MAX_BITRATE_BPS).contains(&v)) {
+        return Err(format!(
+            "{text} bit/s cannot be met: the encoder holds {MIN_BITRATE_BPS}..{MAX_BITRATE_BPS} \
+             bit/s (designed for 300-2000)"
+        ));
+    }
+    Ok(v)
+}
+
+#[derive(Debug, Parser)]
+#[command(name = "encode", version, about = "Encode a face video into a facecodec stream", long_about = LONG_ABOUT, after_long_help = AFTER_LONG_HELP)]
+pub struct Args {
+    /// Input video: .y4m, raw 4:2:0 .yuv, or '-' for stdin (the default).
+    pub input: Option<String>,
+    /// Output stream file ('-' or absent: stdout, which must not be a terminal).
+    #[arg(short, long, value_name = "OUTPUT")]
+    pub output: Option<PathBuf>,
+    /// Target bit rate after the start-up texture, bit/s (200-100000; designed for
+    /// 300-2000).
+    #[arg(short, long, default_value = "1000", value_name = "B",
+          value_parser = bitrate, allow_negative_numbers = true)]
+    pub bitrate: f64,
+    /// Frame size of raw input: WxH, qcif, cif, sqcif or 4cif (default: from the file name).
+    #[arg(long, value_name = "WxH")]
+    pub size: Option<String>,
+    /// Frame rate of raw input: 30, 29.97, 30000/1001 (y4m carries its own).
+    #[arg(long, default_value = "30", value_name = "F")]
+    pub fps: String,
+    /// A Candide model file (.wfm) instead of the embedded Candide-3.1.6; the decoder
+    /// needs the same file.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+    /// Calibration JSON (from --write-calibration) instead of fitting the first frame.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
+    /// Writes the calibration used (JSON) to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub write_calibration: Option<PathBuf>,
+    /// Writes one PNG per frame with the tracked mesh drawn on the input (frameNNNN.png).
+    #[arg(long, value_name = "DIR")]
+    pub overlay: Option<PathBuf>,
+    /// JPEG quality of the reference texture, 1-100 (default: the highest quality that
+    /// fits 3 KB at QCIF, scaled with the frame area, at most 8 KB).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=100), value_name = "Q")]
+    pub texture_quality: Option<u8>,
+    /// Writes the encoder's figures as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub stats: Option<PathBuf>,
+    /// Writes the analysed parameters of every frame (before quantisation) as CSV:
+    /// frame, 3 rotations (rad), 3 translations (pel), the AUs; `decode --parameters`
+    /// writes the decoded ones in the same columns.
+    #[arg(long, value_name = "FILE.csv")]
+    pub parameters: Option<PathBuf>,
+    /// No summary on stderr (errors and warnings still).
+    #[arg(short, long)]
+    pub quiet: bool,
+}

@@ -1,0 +1,118 @@
+//! What a user chooses for an encode.
+
+use crate::analysis::EstimatorKind;
+use crate::calibration::{Calibration, ReinitOptions};
+use crate::EncoderError;
+use candide::Auv;
+use facecodec_protocol::MIN_PACKET_BYTES;
+use facecodec_video::VideoFormat;
+
+/// The lowest `--bitrate` the rate control can hold within +10 % (measured: the framing
+/// of one packet a second and a Refresh every 10 s leave too little below it).
+pub const MIN_BITRATE_BPS: f64 = 200.0;
+/// The highest `--bitrate` accepted: above it every parameter is sent at its finest step
+/// already (about 2 kbit/s), so a larger target changes nothing.
+pub const MAX_BITRATE_BPS: f64 = 100_000.0;
+/// The default maximum packet size: what fits a QUIC datagram on any Internet path
+/// (1200-byte minimum MTU of QUIC, less its headers).
+pub const DEFAULT_MAX_PACKET_BYTES: usize = 1100;
+
+/// Everything an [`crate::Encoder`] needs to know before the first frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EncoderConfig {
+    /// The frames that will be sent (size, rate, pixel aspect, chroma siting).
+    pub format: VideoFormat,
+    /// Target bit rate of everything after the start-up texture, bit/s
+    /// ([`MIN_BITRATE_BPS`]..=[`MAX_BITRATE_BPS`]; the design range is 300-2000).
+    pub bitrate_bps: f64,
+    /// JPEG quality of the reference texture, 1..=100; None: the highest quality whose
+    /// texture fits [`texture_budget_bytes`].
+    pub texture_quality: Option<u8>,
+    /// Animation units analysed and sent, in parameter order.
+    pub units: Vec<Auv>,
+    pub estimator: EstimatorKind,
+    /// Number of frames, if known in advance (goes into the header: a decoder that
+    /// loses the last packets still outputs every frame).
+    pub frame_count: Option<u64>,
+    /// Largest packet that may travel as a datagram (bytes, framing included): Refresh,
+    /// Parameters and End packets are never larger; packets that are (textures) are
+    /// marked reliable. At least [`MIN_PACKET_BYTES`].
+    pub max_packet_bytes: usize,
+    /// A calibration made earlier (no face networks at start-up); None: the encoder
+    /// waits for a face and fits the model to it.
+    pub calibration: Option<Calibration>,
+    /// When a re-fit after tracking loss may keep the reference texture.
+    pub reinit: ReinitOptions,
+    /// Queue a [`crate::FrameReport`] per frame (analysed state, parameters sent).
+    pub frame_reports: bool,
+}
+
+impl EncoderConfig {
+    /// The defaults for video of `format`: 1000 bit/s, texture within its budget, the
+    /// eight tracked AUs, the dense estimator, automatic calibration.
+    pub fn new(format: VideoFormat) -> EncoderConfig {
+        EncoderConfig {
+            format,
+            bitrate_bps: 1000.0,
+            texture_quality: None,
+            units: Auv::TRACKED.to_vec(),
+            estimator: EstimatorKind::Dense,
+            frame_count: None,
+            max_packet_bytes: DEFAULT_MAX_PACKET_BYTES,
+            calibration: None,
+            reinit: ReinitOptions::default(),
+            frame_reports: false,
+        }
+    }
+
+    /// Checks the settings; every error is a sentence naming the setting.
+    pub fn validate(&self) -> Result<(), EncoderError> {
+        let b = self.bitrate_bps;
+        if !(b.is_finite() && (MIN_BITRATE_BPS..=MAX_BITRATE_BPS).contains(&b)) {
+            return Err(EncoderError::Bitrate {
+                bps: b,
+                min: MIN_BITRATE_BPS,
+                max: MAX_BITRATE_BPS,
+            });
+        }
+        let (w, h) = (self.format.width, self.format.height);
+        if !(2..=16_384).contains(&w) || !(2..=16_384).contains(&h) {
+            return Err(EncoderError::Settings(format!(
+                "frame size {w}x{h} is out of range (2..=16384)"
+            )));
+        }
+        if self.format.fps.0 == 0 || self.format.fps.1 == 0 {
+            return Err(EncoderError::Settings(format!(
+                "frame rate {}/{} is not a rate",
+                self.format.fps.0, self.format.fps.1
+            )));
+        }
+        if self.max_packet_bytes < MIN_PACKET_BYTES {
+            return Err(EncoderError::Settings(format!(
+                "maximum packet size {} bytes is under the {MIN_PACKET_BYTES} bytes one frame may need",
+                self.max_packet_bytes
+            )));
+        }
+        if let Some(q) = self.texture_quality.filter(|q| !(1..=100).contains(q)) {
+            return Err(EncoderError::Settings(format!(
+                "texture quality {q} is not in 1..=100"
+            )));
+        }
+        if let Some(c) = &self.calibration {
+            if c.frame_size != [w, h] {
+                return Err(EncoderError::CalibrationSize {
+                    calibrated: (c.frame_size[0], c.frame_size[1]),
+                    input: (w, h),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The start-up texture's budget: 3 KB for a QCIF frame, scaled with the pixel count,
+/// 1 KB at least and 8 KB at most (CIF and larger).
+pub fn texture_budget_bytes(width: usize, height: usize) -> usize {
+    let scaled = 3072.0 * (width * height) as f64 / (176.0 * 144.0);
+    scaled.clamp(1024.0, 8192.0) as usize
+}

@@ -1,0 +1,432 @@
+//! The encoder: frames in, packets out, sans-IO (no clock, file, socket or thread of its
+//! own), in the manner of rav1e's `Context`: [`Encoder::send_frame`], then
+//! [`Encoder::receive`] until it returns None; [`Encoder::flush`] at the end of input.
+//!
+//! It owns the whole pipeline: the wait for a face, calibration, the re-initialisation
+//! state machine ([`CalibrationMachine`]: the one its tests check is the one that
+//! runs), the recalibration policy, motion analysis, rate control and packetisation.
+
+use crate::analysis::FrameAnalysis;
+use crate::calibration::{
+    Calibration, CalibrationEvent, CalibrationMachine, Calibrator, LostReason, MeshCalibrator,
+};
+use crate::config::EncoderConfig;
+use crate::packet::EncodedPacket;
+use crate::stats::EncodeStats;
+use crate::stream::{same_camera, Stream};
+use crate::EncoderError;
+use candide::{Frame, Model};
+use facecodec_protocol::Header;
+use std::collections::VecDeque;
+use std::time::Duration;
+
+/// What one analysed frame slot gave (queued when [`EncoderConfig::frame_reports`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameReport {
+    /// The stream's frame slot.
+    pub frame: u64,
+    /// The input frame analysed (the frames before the first face are copies of it).
+    pub input: u64,
+    /// The state found, the fit's residual, a tracking-loss event.
+    pub analysis: FrameAnalysis,
+    /// The parameter vector sent for this frame, before quantisation.
+    pub parameters: Vec<f32>,
+}
+
+/// Something the user should hear about; none of it is an error.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Notice {
+    /// No face in the first input frame: the encoder waits for one.
+    WaitingForFace { input: u64 },
+    /// The first face, in input frame `input`: the `copies` frames before it are sent
+    /// as copies of it (the stream needs a reference with a face).
+    FaceFound { input: u64, copies: u64 },
+    /// Motion analysis lost the face at this slot.
+    TrackingLost { frame: u64, reason: String },
+    /// Tracked well again without a new fit.
+    Recovered { frame: u64 },
+    /// A new calibration from this slot on, with or without a new reference texture.
+    Recalibrated { frame: u64, new_texture: bool },
+    /// Slots that no frame arrived for (a live source's late frames): sent as skipped.
+    MissingFrames { first: u64, count: u64 },
+    /// An input frame whose timestamp falls in a slot already coded: not used.
+    EarlyFrame { input: u64 },
+}
+
+/// What [`Encoder::receive`] yields, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EncoderOutput {
+    Packet(EncodedPacket),
+    Frame(Box<FrameReport>),
+    Notice(Notice),
+}
+
+/// The encoder of one stream.
+pub struct Encoder {
+    model: Model,
+    config: EncoderConfig,
+    calibrator: Option<Box<dyn Calibrator>>,
+    machine: CalibrationMachine,
+    stream: Option<Stream>,
+    /// Input frames without a face before the stream opened.
+    waited: u64,
+    inputs: u64,
+    /// Timestamp of slot 0.
+    origin: Option<Duration>,
+    outputs: VecDeque<EncoderOutput>,
+    packets: VecDeque<EncodedPacket>,
+    finished: Option<EncodeStats>,
+    keep_reconstructed: bool,
+    initial: Option<Calibration>,
+}
+
+impl Encoder {
+    /// An encoder for Candide-3 frames of `config.format`. The face networks are loaded
+    /// when first needed (at the first frame, unless a calibration is given).
+    pub fn new(model: Model, config: EncoderConfig) -> Result<Encoder, EncoderError> {
+        config.validate()?;
+        if let Some(c) = &config.calibration {
+            c.check_model(&model)?;
+        }
+        let mut reinit = config.reinit;
+        if reinit.min_gap_frames == 0 {
+            // At most one re-fit a second: a face-mesh run is 10-30 ms.
+            reinit.min_gap_frames = config.format.fps_f64().ceil() as usize;
+        }
+        Ok(Encoder {
+            model,
+            calibrator: None,
+            machine: CalibrationMachine::new(reinit),
+            stream: None,
+            waited: 0,
+            inputs: 0,
+            origin: None,
+            outputs: VecDeque::new(),
+            packets: VecDeque::new(),
+            finished: None,
+            keep_reconstructed: false,
+            initial: None,
+            config,
+        })
+    }
+
+    /// With a calibrator of the caller's (a test's synthetic one, say) instead of the
+    /// face networks.
+    pub fn with_calibrator(
+        model: Model,
+        config: EncoderConfig,
+        calibrator: Box<dyn Calibrator>,
+    ) -> Result<Encoder, EncoderError> {
+        let mut e = Encoder::new(model, config)?;
+        e.calibrator = Some(calibrator);
+        Ok(e)
+    }
+
+    pub fn config(&self) -> &EncoderConfig {
+        &self.config
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The calibration the stream started from (its frame is the first reference
+    /// texture), once the face is found.
+    pub fn initial_calibration(&self) -> Option<&Calibration> {
+        self.initial.as_ref()
+    }
+
+    /// The stream header, once the face is calibrated.
+    pub fn header(&self) -> Option<&Header> {
+        self.stream.as_ref().map(Stream::header)
+    }
+
+    /// Keep the values the decoder will show (for tests and checksums).
+    pub fn keep_reconstructed(&mut self, keep: bool) {
+        self.keep_reconstructed = keep;
+        if let Some(s) = &mut self.stream {
+            s.keep_reconstructed(keep);
+        }
+    }
+
+    /// (slot, values the decoder shows), in slot order, since the last call.
+    pub fn take_reconstructed(&mut self) -> Vec<(u64, Vec<f32>)> {
+        self.stream
+            .as_mut()
+            .map(Stream::take_reconstructed)
+            .unwrap_or_default()
+    }
+
+    /// Asks for a new fit as if tracking had been lost: at the next frame the
+    /// re-initialisation policy allows ([`crate::calibration::ReinitOptions`]), the
+    /// face is fitted again and a Recalibration sent (with a new reference texture
+    /// when the pose has moved away from the reference's).
+    pub fn request_recalibration(&mut self) {
+        let next = self.stream.as_ref().map_or(0, Stream::frames) as usize;
+        self.machine.on_lost(next, LostReason::Requested);
+    }
+
+    /// The next frame, in the next frame slot.
+    pub fn send_frame(&mut self, frame: Frame) -> Result<(), EncoderError> {
+        self.send(frame, None)
+    }
+
+    /// A frame captured at `time` (any clock, the same for every frame): it goes into
+    /// the slot of that time (slot 0 is the first frame's time; slots are
+    /// 1/fps long). Slots that got no frame are sent as skipped, a frame whose slot is
+    /// already coded is not used; both are reported as notices.
+    pub fn send_frame_at(&mut self, frame: Frame, time: Duration) -> Result<(), EncoderError> {
+        self.send(frame, Some(time))
+    }
+
+    /// End of input: the last packets (End among them) are queued, and the stats final.
+    pub fn flush(&mut self) -> Result<EncodeStats, EncoderError> {
+        if let Some(s) = &self.finished {
+            return Ok(s.clone());
+        }
+        let Some(stream) = &mut self.stream else {
+            return Err(if self.waited > 0 {
+                EncoderError::NoFace {
+                    frames: self.waited,
+                }
+            } else {
+                EncoderError::NoFrames
+            });
+        };
+        let mut stats = stream.finish(&mut self.packets)?;
+        stats.frames_before_face = self.waited;
+        self.move_packets();
+        self.finished = Some(stats.clone());
+        Ok(stats)
+    }
+
+    /// The figures so far (final after [`Encoder::flush`]); None before the stream opened.
+    pub fn stats(&self) -> Option<EncodeStats> {
+        if let Some(s) = &self.finished {
+            return Some(s.clone());
+        }
+        self.stream.as_ref().map(|s| {
+            let mut stats = s.stats();
+            stats.frames_before_face = self.waited;
+            stats
+        })
+    }
+
+    /// The next output (packets, frame reports, notices, in order), or None when the
+    /// frames sent so far have given everything they will.
+    pub fn receive(&mut self) -> Option<EncoderOutput> {
+        self.outputs.pop_front()
+    }
+
+    /// The next packet; reports and notices queued before it are dropped.
+    pub fn receive_packet(&mut self) -> Option<EncodedPacket> {
+        while let Some(o) = self.outputs.pop_front() {
+            if let EncoderOutput::Packet(p) = o {
+                return Some(p);
+            }
+        }
+        None
+    }
+
+    fn send(&mut self, frame: Frame, time: Option<Duration>) -> Result<(), EncoderError> {
+        if self.finished.is_some() {
+            return Err(EncoderError::Finished);
+        }
+        let f = &self.config.format;
+        if !f.fits(&frame) {
+            return Err(EncoderError::StreamFrameSize {
+                index: self.inputs,
+                got_w: frame.width(),
+                got_h: frame.height(),
+                w: f.width,
+                h: f.height,
+            });
+        }
+        let input = self.inputs;
+        self.inputs += 1;
+        if self.stream.is_none() {
+            self.origin = time;
+            return self.start(frame, input);
+        }
+        if let (Some(t), Some(origin)) = (time, self.origin) {
+            let slot = (t.saturating_sub(origin).as_secs_f64() * self.config.format.fps_f64())
+                .round() as u64;
+            let next = self.stream.as_ref().map_or(0, Stream::frames);
+            if slot < next {
+                self.outputs
+                    .push_back(EncoderOutput::Notice(Notice::EarlyFrame { input }));
+                return Ok(());
+            }
+            if slot > next {
+                if let Some(stream) = &mut self.stream {
+                    for _ in next..slot {
+                        stream.skip_slot(&mut self.packets)?;
+                    }
+                }
+                self.outputs
+                    .push_back(EncoderOutput::Notice(Notice::MissingFrames {
+                        first: next,
+                        count: slot - next,
+                    }));
+                self.move_packets();
+            }
+        }
+        self.encode_slot(&frame, input)
+    }
+
+    fn calibrator(&mut self) -> Result<&mut Box<dyn Calibrator>, EncoderError> {
+        if self.calibrator.is_none() {
+            self.calibrator = Some(Box::new(MeshCalibrator::for_video(
+                self.model.clone(),
+                &self.config.format,
+            )?));
+        }
+        self.calibrator
+            .as_mut()
+            .ok_or_else(|| EncoderError::Settings("no calibrator".into()))
+    }
+
+    /// Before the stream: a face is needed (or the given calibration is used).
+    fn start(&mut self, frame: Frame, input: u64) -> Result<(), EncoderError> {
+        let calibration: Calibration = match self.config.calibration.clone() {
+            Some(c) => c,
+            None => match self.calibrator()?.calibrate(&frame)? {
+                Some(c) => c,
+                None => {
+                    self.machine.on_calibration(input as usize, None);
+                    if self.waited == 0 {
+                        self.outputs
+                            .push_back(EncoderOutput::Notice(Notice::WaitingForFace { input }));
+                    }
+                    self.waited += 1;
+                    return Ok(());
+                }
+            },
+        };
+        // The face frame becomes slot 0 of the stream.
+        self.machine.on_calibration(0, Some(calibration.clone()));
+        self.initial = Some(calibration.clone());
+        let mut stream = Stream::new(
+            self.model.clone(),
+            self.config.clone(),
+            calibration.camera,
+            &calibration.state,
+            &frame,
+            &mut self.packets,
+        )?;
+        stream.keep_reconstructed(self.keep_reconstructed);
+        self.stream = Some(stream);
+        self.move_packets();
+        if self.waited > 0 {
+            self.outputs
+                .push_back(EncoderOutput::Notice(Notice::FaceFound {
+                    input,
+                    copies: self.waited,
+                }));
+        }
+        for _ in 0..=self.waited {
+            self.encode_slot(&frame, input)?;
+        }
+        Ok(())
+    }
+
+    /// One frame into the next slot: a re-fit first when the face was lost (the
+    /// machine decides when), then analysis and coding.
+    fn encode_slot(&mut self, frame: &Frame, input: u64) -> Result<(), EncoderError> {
+        let Some(index) = self.stream.as_ref().map(Stream::frames) else {
+            return Ok(());
+        };
+        let slot = index as usize;
+        if self.machine.needs_calibration() && self.machine.should_attempt(slot) {
+            self.refit(frame, slot)?;
+        }
+        let Some(stream) = &mut self.stream else {
+            return Ok(());
+        };
+        let (analysis, parameters) = stream.push(frame, &mut self.packets)?;
+        match &analysis.event {
+            Some(e) => {
+                let reason = LostReason::Analysis {
+                    detail: format!("{e:?}"),
+                };
+                if self.machine.on_lost(slot, reason).is_some() {
+                    self.outputs
+                        .push_back(EncoderOutput::Notice(Notice::TrackingLost {
+                            frame: index,
+                            reason: describe_event(e),
+                        }));
+                }
+            }
+            None => {
+                if self.machine.on_tracking(slot).is_some() {
+                    self.outputs
+                        .push_back(EncoderOutput::Notice(Notice::Recovered { frame: index }));
+                }
+            }
+        }
+        self.move_packets();
+        if self.config.frame_reports {
+            self.outputs
+                .push_back(EncoderOutput::Frame(Box::new(FrameReport {
+                    frame: index,
+                    input,
+                    analysis,
+                    parameters,
+                })));
+        }
+        Ok(())
+    }
+
+    /// A calibration attempt after a loss; a fit with another camera than the stream's
+    /// is no fit (a Recalibration does not carry a camera).
+    fn refit(&mut self, frame: &Frame, slot: usize) -> Result<(), EncoderError> {
+        let reset = self.machine.take_reset();
+        let camera = self.stream.as_ref().map(|s| s.header().camera);
+        let calibrator = self.calibrator()?;
+        if reset {
+            calibrator.reset();
+        }
+        let mut result = calibrator.calibrate(frame)?;
+        if let (Some(c), Some(camera)) = (&result, camera) {
+            if !same_camera(&c.camera, &camera) {
+                result = None;
+                calibrator.reset();
+            }
+        }
+        if let CalibrationEvent::Recalibrated {
+            calibration,
+            needs_texture,
+            ..
+        } = self.machine.on_calibration(slot, result)
+        {
+            if let Some(stream) = &mut self.stream {
+                stream.recalibrate(frame, &calibration.state, needs_texture, &mut self.packets)?;
+            }
+            self.move_packets();
+            self.outputs
+                .push_back(EncoderOutput::Notice(Notice::Recalibrated {
+                    frame: slot as u64,
+                    new_texture: needs_texture,
+                }));
+        }
+        Ok(())
+    }
+
+    fn move_packets(&mut self) {
+        self.outputs
+            .extend(self.packets.drain(..).map(EncoderOutput::Packet));
+    }
+}
+
+fn describe_event(e: &crate::analysis::TrackingEvent) -> String {
+    match e {
+        crate::analysis::TrackingEvent::ResidualTooHigh { residual, limit } => {
+            format!("the fit's residual {residual:.1} is over {limit:.1}")
+        }
+        crate::analysis::TrackingEvent::FaceLeftFrame { visible_fraction } => format!(
+            "only {:.0} % of the face is inside the frame",
+            visible_fraction * 100.0
+        ),
+    }
+}

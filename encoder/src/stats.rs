@@ -1,0 +1,64 @@
+//! What an encode did, for `--stats` and sweeps.
+
+use serde::{Deserialize, Serialize};
+
+/// The encoder's figures. Keys are stable: new ones are added, none renamed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EncodeStats {
+    pub frames: u64,
+    pub width: usize,
+    pub height: usize,
+    pub fps: f64,
+    pub seconds: f64,
+    pub target_bitrate_bps: f64,
+    /// Signature + Header packet.
+    pub header_bytes: u64,
+    /// The start-up ReferenceTexture packet (framing included).
+    pub texture_bytes: u64,
+    pub texture_quality: u8,
+    /// The ReferenceTexture packets sent with recalibrations (framing included).
+    #[serde(default)]
+    pub recalibration_texture_bytes: u64,
+    /// Parameter-stream packets: Parameters, Refresh, End and Recalibration (framing
+    /// included).
+    pub parameter_bits: u64,
+    pub parameter_bitrate_bps: f64,
+    /// Every byte of the stream (as a file: signature included).
+    pub total_bytes: u64,
+    /// `total_bytes` over the sequence's duration.
+    pub total_bitrate_bps: f64,
+    /// Every byte after the start-up texture over the duration: what `--bitrate` governs.
+    #[serde(default)]
+    pub after_texture_bitrate_bps: f64,
+    pub coded_frames: u64,
+    pub skipped_frames: u64,
+    pub refresh_frames: u64,
+    pub mean_q: f64,
+    /// Largest 2-s window of parameter bits, and the cap it must stay under.
+    pub max_window_bits: u64,
+    pub window_limit_bits: f64,
+    pub window_violations: u64,
+    /// Frames where analysis reported tracking loss.
+    pub tracking_loss_frames: u64,
+    /// Recalibrations sent.
+    pub recalibrations: u64,
+    /// Recalibrations that sent a new reference texture.
+    #[serde(default)]
+    pub recalibration_textures: u64,
+    /// Input frames before the first face (sent as copies of the first frame with one).
+    #[serde(default)]
+    pub frames_before_face: u64,
+    /// Frame slots with no input frame (a live source's late frames): sent as skipped.
+    #[serde(default)]
+    pub missing_frames: u64,
+    pub mean_residual: f64,
+    /// Largest packet, bytes (framing included), and the maximum packet size: packets
+    /// that may travel as datagrams are never larger.
+    #[serde(default)]
+    pub largest_packet_bytes: u64,
+    #[serde(default)]
+    pub max_packet_bytes: u64,
+    /// Frames per second of reading + analysis + coding (set by the caller that timed it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub encode_fps: Option<f64>,
+}

@@ -1,0 +1,418 @@
+//! One calibrated stream, sans-IO: the header, the reference texture, and per frame
+//! motion analysis → parameter vector → rate control → packets. The [`crate::Encoder`]
+//! opens it once the face is calibrated and drives it.
+
+use crate::analysis::{estimator, AnalysisSetup, FrameAnalysis, MotionEstimator};
+use crate::config::{texture_budget_bytes, EncoderConfig};
+use crate::packet::{EncodedPacket, PacketKind};
+use crate::stats::EncodeStats;
+use crate::EncoderError;
+use candide::{Camera, FaceState, Frame, Model};
+use facecodec_protocol::packet::texture_codec;
+use facecodec_protocol::stream::SIGNATURE_LEN;
+use facecodec_protocol::{
+    encode_texture, Header, Packet, PacketConfig, ParameterEncoder, RateConfig, RateController,
+    ReferenceTexture,
+};
+use facecodec_synthesis::{coded_state, parameter_vector};
+use std::collections::VecDeque;
+
+/// Bytes a ReferenceTexture packet adds around the JPEG data (type, length, frame
+/// index, codec, CRC), rounded up.
+const TEXTURE_PACKET_OVERHEAD: usize = 32;
+
+/// The highest JPEG quality (1..=95) whose texture fits `budget` bytes, by bisection
+/// (the JPEG grows with the quality); quality 1 when nothing fits.
+pub fn texture_within_budget(frame: &Frame, budget: usize) -> Result<(u8, Vec<u8>), EncoderError> {
+    let (mut lo, mut hi) = (1u8, 95u8);
+    let mut best = (1u8, encode_texture(frame, 1)?);
+    while lo <= hi {
+        let q = lo + (hi - lo) / 2;
+        let data = encode_texture(frame, q)?;
+        if data.len() <= budget {
+            best = (q, data);
+            lo = q + 1;
+        } else {
+            hi = q - 1;
+        }
+    }
+    Ok(best)
+}
+
+/// Cameras equal up to rounding (a calibration file's JSON may be 1 ulp off).
+pub fn same_camera(a: &Camera, b: &Camera) -> bool {
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-9 * x.abs().max(y.abs()).max(1.0);
+    close(a.fx, b.fx)
+        && close(a.fy, b.fy)
+        && close(a.j0, b.j0)
+        && close(a.i0, b.i0)
+        && close(a.d, b.d)
+}
+
+/// The header of a stream (camera, shape, base state from the calibration, and the
+/// quantiser steps that cost every parameter the same face MSE).
+pub fn build_header(
+    model: &Model,
+    config: &EncoderConfig,
+    camera: &Camera,
+    calibration: &FaceState,
+) -> Result<Header, EncoderError> {
+    let f = &config.format;
+    let units = &config.units;
+    let mut h = Header::new(model, f.width as u32, f.height as u32, f.fps, units);
+    h.pixel_aspect = f.pixel_aspect;
+    h.chroma_siting = f.siting;
+    h.camera = *camera;
+    h.model_scale = calibration.pose.scale;
+    h.shape = calibration.shape.iter().map(|&v| v as f32).collect();
+    h.base = parameter_vector(model, calibration, units);
+    h.quant =
+        crate::quantiser::equal_motion_table(model, camera, calibration, units, f.width as u32)?;
+    h.frame_count = config
+        .frame_count
+        .and_then(|n| u32::try_from(n).ok())
+        .filter(|&n| n < u32::MAX);
+    Ok(h)
+}
+
+pub(crate) struct Stream {
+    model: Model,
+    config: EncoderConfig,
+    header: Header,
+    params: ParameterEncoder,
+    rate: RateController,
+    estimator: Box<dyn MotionEstimator>,
+    camera: Camera,
+    /// The coded calibration whose frame is the reference texture.
+    reference_state: FaceState,
+    frames: u64,
+    header_bytes: u64,
+    texture_bytes: u64,
+    recalibration_texture_bytes: u64,
+    texture_quality: u8,
+    stream_bytes: u64,
+    lost_frames: u64,
+    recalibrations: u64,
+    recalibration_textures: u64,
+    missing_frames: u64,
+    residual_sum: f64,
+    largest_packet: u64,
+    /// The last parameter vector coded (a missing slot repeats it, skipped).
+    last_parameters: Vec<f32>,
+    reconstructed: Vec<(u64, Vec<f32>)>,
+    keep_reconstructed: bool,
+    finished: Option<EncodeStats>,
+}
+
+impl Stream {
+    /// Opens the stream on its reference frame: the Header and the ReferenceTexture
+    /// packets go to `out`.
+    pub(crate) fn new(
+        model: Model,
+        config: EncoderConfig,
+        camera: Camera,
+        calibration: &FaceState,
+        reference: &Frame,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<Stream, EncoderError> {
+        for &u in &config.units {
+            if model.auv_position(u).is_none() {
+                return Err(EncoderError::MissingUnit(u.name()));
+            }
+        }
+        let calibration = coded_state(&model, calibration, &config.units);
+        let header = build_header(&model, &config, &camera, &calibration)?;
+        header.validate()?;
+        let fps = config.format.fps_f64();
+        let mut packets = PacketConfig::for_rate(config.bitrate_bps, fps);
+        packets.max_packet_bytes = Some(config.max_packet_bytes);
+        let params = ParameterEncoder::new(&header, packets)?;
+        let rate = RateController::new(RateConfig::new(config.bitrate_bps, fps));
+        let estimator = estimator(
+            config.estimator,
+            AnalysisSetup {
+                model: model.clone(),
+                camera,
+                reference: reference.clone(),
+                calibration: calibration.clone(),
+                units: config.units.clone(),
+            },
+        )?;
+        let mut stream = Stream {
+            last_parameters: header.base.clone(),
+            model,
+            header: header.clone(),
+            params,
+            rate,
+            estimator,
+            camera,
+            reference_state: calibration,
+            frames: 0,
+            header_bytes: SIGNATURE_LEN as u64,
+            texture_bytes: 0,
+            recalibration_texture_bytes: 0,
+            texture_quality: 0,
+            stream_bytes: SIGNATURE_LEN as u64,
+            lost_frames: 0,
+            recalibrations: 0,
+            recalibration_textures: 0,
+            missing_frames: 0,
+            residual_sum: 0.0,
+            largest_packet: 0,
+            reconstructed: Vec::new(),
+            keep_reconstructed: false,
+            finished: None,
+            config,
+        };
+        let n = stream.emit(Packet::Header(Box::new(header)), out)?;
+        stream.header_bytes += n;
+        stream.texture_bytes = stream.write_texture(reference, out)?;
+        Ok(stream)
+    }
+
+    pub(crate) fn header(&self) -> &Header {
+        &self.header
+    }
+
+    pub(crate) fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    pub(crate) fn keep_reconstructed(&mut self, keep: bool) {
+        self.keep_reconstructed = keep;
+    }
+
+    pub(crate) fn take_reconstructed(&mut self) -> Vec<(u64, Vec<f32>)> {
+        std::mem::take(&mut self.reconstructed)
+    }
+
+    /// Frames each with a packet: its bytes, its slot, whether it must arrive.
+    fn emit(
+        &mut self,
+        packet: Packet,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<u64, EncoderError> {
+        let data = packet.to_bytes()?;
+        let n = data.len() as u64;
+        self.stream_bytes += n;
+        self.largest_packet = self.largest_packet.max(n);
+        let kind = PacketKind::of(&packet).ok_or_else(|| {
+            EncoderError::Settings("the encoder made a packet of no known kind".into())
+        })?;
+        out.push_back(EncodedPacket {
+            kind,
+            reliable: kind.must_arrive() || data.len() > self.config.max_packet_bytes,
+            packet,
+            data,
+            frame: self.frames,
+        });
+        Ok(n)
+    }
+
+    /// Sends `frame` as the reference texture at the chosen quality, or the best that
+    /// fits the budget; returns the packet's bytes.
+    fn write_texture(
+        &mut self,
+        frame: &Frame,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<u64, EncoderError> {
+        let (q, data) = match self.config.texture_quality {
+            Some(q) => (q, encode_texture(frame, q)?),
+            None => {
+                // The budget counts the whole packet: leave room for its framing.
+                let budget = texture_budget_bytes(frame.width(), frame.height());
+                texture_within_budget(frame, budget.saturating_sub(TEXTURE_PACKET_OVERHEAD))?
+            }
+        };
+        self.texture_quality = q;
+        self.emit(
+            Packet::ReferenceTexture(ReferenceTexture {
+                codec: texture_codec::JPEG_PLANES,
+                frame_index: self.frames,
+                data,
+            }),
+            out,
+        )
+    }
+
+    fn check_size(&self, frame: &Frame) -> Result<(), EncoderError> {
+        let (w, h) = (self.header.width as usize, self.header.height as usize);
+        if frame.width() != w || frame.height() != h {
+            return Err(EncoderError::StreamFrameSize {
+                index: self.frames,
+                got_w: frame.width(),
+                got_h: frame.height(),
+                w,
+                h,
+            });
+        }
+        Ok(())
+    }
+
+    /// Analyses and codes the next frame slot.
+    pub(crate) fn push(
+        &mut self,
+        frame: &Frame,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
+        self.check_size(frame)?;
+        let analysis = self.estimator.analyse(frame)?;
+        if analysis.event.is_some() {
+            self.lost_frames += 1;
+        }
+        if analysis.residual.is_finite() {
+            self.residual_sum += analysis.residual;
+        }
+        let mut x = parameter_vector(&self.model, &analysis.state, &self.config.units);
+        // A diverged fit must not stop the stream: hold the base value instead.
+        for (k, v) in x.iter_mut().enumerate() {
+            if !v.is_finite() || v.abs() > 1e5 {
+                *v = self.header.base.get(k).copied().unwrap_or(0.0);
+            }
+        }
+        self.rate.encode(&mut self.params, &x)?;
+        self.drain(out)?;
+        self.frames += 1;
+        self.last_parameters.clone_from(&x);
+        Ok((analysis, x))
+    }
+
+    /// A frame slot with no frame (a live source's late frame): sent as skipped, so
+    /// the decoder interpolates it.
+    pub(crate) fn skip_slot(
+        &mut self,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(), EncoderError> {
+        let x = self.last_parameters.clone();
+        self.rate.skip(&mut self.params, &x)?;
+        self.drain(out)?;
+        self.frames += 1;
+        self.missing_frames += 1;
+        Ok(())
+    }
+
+    /// A new calibration from the next frame on (after tracking loss), sent as a
+    /// Recalibration packet. With `new_texture`, `reference` (the next frame to be
+    /// pushed) becomes the reference texture and `state` its calibration; without, the
+    /// reference texture stays and tracking restarts from `state` with the reference's
+    /// shape (the person has not changed; the texture's geometry stays valid).
+    pub(crate) fn recalibrate(
+        &mut self,
+        reference: &Frame,
+        state: &FaceState,
+        new_texture: bool,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(), EncoderError> {
+        self.check_size(reference)?;
+        if state.shape.len() != self.model.shape_units.len()
+            || state.animation.len() != self.model.animation_units.len()
+        {
+            return Err(EncoderError::Settings(
+                "recalibration state does not fit the model".into(),
+            ));
+        }
+        let mut coded = coded_state(&self.model, state, &self.config.units);
+        if !new_texture {
+            coded.shape.clone_from(&self.reference_state.shape);
+        }
+        let x = parameter_vector(&self.model, &coded, &self.config.units);
+        let shape: Vec<f32> = coded.shape.iter().map(|&v| v as f32).collect();
+        let bits = self
+            .params
+            .recalibrate(coded.pose.scale, &shape, &x, new_texture)?;
+        self.rate.record_extra(bits);
+        self.drain(out)?;
+        if new_texture {
+            self.recalibration_texture_bytes += self.write_texture(reference, out)?;
+            self.recalibration_textures += 1;
+            self.estimator = estimator(
+                self.config.estimator,
+                AnalysisSetup {
+                    model: self.model.clone(),
+                    camera: self.camera,
+                    reference: reference.clone(),
+                    calibration: coded.clone(),
+                    units: self.config.units.clone(),
+                },
+            )?;
+            self.reference_state = coded;
+        } else {
+            self.estimator.reset(coded);
+        }
+        self.last_parameters = x;
+        self.recalibrations += 1;
+        Ok(())
+    }
+
+    fn drain(&mut self, out: &mut VecDeque<EncodedPacket>) -> Result<(), EncoderError> {
+        for p in self.params.take_packets() {
+            self.emit(p, out)?;
+        }
+        let r = self.params.take_reconstructed();
+        if self.keep_reconstructed {
+            self.reconstructed.extend(r);
+        }
+        Ok(())
+    }
+
+    /// Closes the stream: the last packets (and End when it fits the rate window).
+    pub(crate) fn finish(
+        &mut self,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<EncodeStats, EncoderError> {
+        if let Some(s) = &self.finished {
+            return Ok(s.clone());
+        }
+        self.rate.finish(&mut self.params)?;
+        self.drain(out)?;
+        let stats = self.stats();
+        self.finished = Some(stats.clone());
+        Ok(stats)
+    }
+
+    /// The figures so far (final after `finish`).
+    pub(crate) fn stats(&self) -> EncodeStats {
+        let report = self.rate.report();
+        let fps = self.header.fps_f64();
+        let seconds = self.frames as f64 / fps;
+        let per_second = |bits: f64| if seconds > 0.0 { bits / seconds } else { 0.0 };
+        let after_texture = self.stream_bytes - self.header_bytes - self.texture_bytes;
+        EncodeStats {
+            frames: self.frames,
+            width: self.header.width as usize,
+            height: self.header.height as usize,
+            fps,
+            seconds,
+            target_bitrate_bps: self.config.bitrate_bps,
+            header_bytes: self.header_bytes,
+            texture_bytes: self.texture_bytes,
+            texture_quality: self.texture_quality,
+            recalibration_texture_bytes: self.recalibration_texture_bytes,
+            parameter_bits: report.total_bits,
+            parameter_bitrate_bps: per_second(report.total_bits as f64),
+            total_bytes: self.stream_bytes,
+            total_bitrate_bps: per_second(self.stream_bytes as f64 * 8.0),
+            after_texture_bitrate_bps: per_second(after_texture as f64 * 8.0),
+            coded_frames: report.coded_frames,
+            skipped_frames: report.skipped_frames,
+            refresh_frames: report.refresh_frames,
+            mean_q: report.mean_q,
+            max_window_bits: report.max_window_bits,
+            window_limit_bits: report.window_limit_bits,
+            window_violations: report.window_violations,
+            tracking_loss_frames: self.lost_frames,
+            recalibrations: self.recalibrations,
+            recalibration_textures: self.recalibration_textures,
+            frames_before_face: 0,
+            missing_frames: self.missing_frames,
+            mean_residual: if self.frames > 0 {
+                self.residual_sum / self.frames as f64
+            } else {
+                0.0
+            },
+            largest_packet_bytes: self.largest_packet,
+            max_packet_bytes: self.config.max_packet_bytes as u64,
+            encode_fps: None,
+        }
+    }
+}

@@ -1,0 +1,181 @@
+//! A state plus the reference texture to a picture.
+
+use crate::parameters::state_from_parameters;
+use crate::SynthesisError;
+use candide::{Auv, Camera, FaceState, Frame, ImagePoint, Mask, Model, Renderer, ShapedFace};
+use facecodec_protocol::Header;
+use glam::DVec2;
+
+/// Renders Candide textured with a reference frame, for one stream's geometry (camera,
+/// shape, model scale, AU set, base state: what the Header and Recalibration packets
+/// carry). The decoder draws every frame with it; the encoder can draw the same.
+#[derive(Debug, Clone)]
+pub struct Synthesizer {
+    model: Model,
+    renderer: Renderer,
+    width: usize,
+    height: usize,
+    camera: Camera,
+    units: Vec<Auv>,
+    shape: Vec<f64>,
+    scale: f64,
+    base: Vec<f32>,
+    texture: Option<Frame>,
+    /// The texture's vertex positions (the state it was taken at).
+    source: Vec<DVec2>,
+    target: Vec<ImagePoint>,
+}
+
+impl Synthesizer {
+    /// For the geometry of a stream header (no texture yet).
+    pub fn new(model: Model, header: &Header) -> Result<Synthesizer, SynthesisError> {
+        let (w, h) = (header.width as usize, header.height as usize);
+        let mut s = Synthesizer {
+            renderer: Renderer::new(&model, w, h, header.chroma_siting),
+            model,
+            width: w,
+            height: h,
+            camera: header.camera,
+            units: Vec::new(),
+            shape: Vec::new(),
+            scale: 1.0,
+            base: Vec::new(),
+            texture: None,
+            source: Vec::new(),
+            target: Vec::new(),
+        };
+        s.set_header(header)?;
+        Ok(s)
+    }
+
+    /// A new header: a new frame size drops the texture; the geometry is the header's.
+    pub fn set_header(&mut self, header: &Header) -> Result<(), SynthesisError> {
+        if header.shape.len() != self.model.shape_units.len() {
+            return Err(SynthesisError::Shape {
+                got: header.shape.len(),
+                expected: self.model.shape_units.len(),
+            });
+        }
+        let (w, h) = (header.width as usize, header.height as usize);
+        if (w, h) != (self.width, self.height) || self.renderer_siting() != header.chroma_siting {
+            self.renderer = Renderer::new(&self.model, w, h, header.chroma_siting);
+            self.width = w;
+            self.height = h;
+            self.texture = None;
+            self.source.clear();
+        }
+        self.camera = header.camera;
+        self.units = header.aus.clone();
+        self.shape = header.shape.iter().map(|&v| v as f64).collect();
+        self.scale = header.model_scale;
+        self.base = header.base.clone();
+        Ok(())
+    }
+
+    fn renderer_siting(&self) -> candide::ChromaSiting {
+        self.renderer.siting()
+    }
+
+    /// A new calibration (Recalibration packet): shape, scale and base state. The
+    /// texture keeps the vertex positions it was taken at.
+    pub fn recalibrate(&mut self, model_scale: f64, shape: &[f32], base: &[f32]) -> bool {
+        if shape.len() != self.model.shape_units.len()
+            || !model_scale.is_finite()
+            || base.len() != self.base.len()
+        {
+            return false;
+        }
+        self.shape = shape.iter().map(|&v| v as f64).collect();
+        self.scale = model_scale;
+        self.base = base.to_vec();
+        true
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The base state (of the header or the last recalibration) as a parameter vector.
+    pub fn base(&self) -> &[f32] {
+        &self.base
+    }
+
+    pub fn has_texture(&self) -> bool {
+        self.texture.is_some()
+    }
+
+    pub fn texture(&self) -> Option<&Frame> {
+        self.texture.as_ref()
+    }
+
+    /// The model state of a parameter vector under the current shape and scale.
+    pub fn state(&self, values: &[f32]) -> FaceState {
+        state_from_parameters(&self.model, values, &self.units, &self.shape, self.scale)
+    }
+
+    /// `texture` becomes the reference, taken at the current base state (what a
+    /// ReferenceTexture packet means).
+    pub fn set_texture(&mut self, texture: Frame) -> Result<(), SynthesisError> {
+        let state = self.state(&self.base.clone());
+        self.set_reference(texture, &state)
+    }
+
+    /// `texture` becomes the reference, taken at `state`.
+    pub fn set_reference(
+        &mut self,
+        texture: Frame,
+        state: &FaceState,
+    ) -> Result<(), SynthesisError> {
+        if (texture.width(), texture.height()) != (self.width, self.height) {
+            return Err(SynthesisError::TextureSize {
+                got_width: texture.width(),
+                got_height: texture.height(),
+                width: self.width,
+                height: self.height,
+            });
+        }
+        let face = ShapedFace::new(&self.model, &state.shape)?;
+        self.source = face.project_positions(&self.camera, state)?;
+        self.texture = Some(texture);
+        Ok(())
+    }
+
+    /// The picture of a parameter vector. Without a texture, a flat grey one stands in.
+    pub fn render(&mut self, values: &[f32]) -> Result<Frame, SynthesisError> {
+        let state = self.state(values);
+        self.render_state(&state, None)
+    }
+
+    /// The picture of a state (and, with `mask`, which pixels the face covers).
+    pub fn render_state(
+        &mut self,
+        state: &FaceState,
+        mask: Option<&mut Mask>,
+    ) -> Result<Frame, SynthesisError> {
+        if self.texture.is_none() {
+            let grey = Frame::filled(self.width, self.height, 128, 128, 128);
+            self.set_texture(grey)?;
+        }
+        let face = ShapedFace::new(&self.model, &state.shape)?;
+        face.project(
+            &self.camera,
+            &state.pose,
+            &state.animation,
+            &mut self.target,
+        )?;
+        let mut frame = Frame::filled(self.width, self.height, 0, 0, 0);
+        if let Some(texture) = &self.texture {
+            self.renderer
+                .render(texture, &self.source, &self.target, &mut frame, mask)?;
+        }
+        Ok(frame)
+    }
+}
