@@ -2,6 +2,7 @@
 
 /// Everything that can go wrong when reading a model or using it with bad arguments.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum CandideError {
     /// A `.wfm` file that does not follow the format (line numbers are 1-based).
     #[error("line {line}: {message}")]

@@ -7,18 +7,18 @@
 //! Jacobians, the planar-textured renderer with its face mask, PSNR helpers, and a
 //! generator of synthetic sequences with known ground truth.
 
-pub mod camera;
-pub mod error;
-pub mod face;
+mod camera;
+mod error;
+mod face;
 pub mod fit;
 pub mod frame;
 pub mod linalg;
-pub mod model;
-pub mod pose;
+mod model;
+mod pose;
 pub mod quality;
-pub mod render;
+mod render;
 pub mod synthetic;
-pub mod units;
+mod units;
 mod wfm;
 
 pub use camera::{Camera, ImagePoint};
@@ -26,6 +26,6 @@ pub use error::{CandideError, Result};
 pub use face::{FaceState, ShapedFace, VertexJacobian};
 pub use frame::{ChromaSiting, Frame, Plane};
 pub use model::{Model, Unit, CANDIDE3_WFM};
-pub use pose::Pose;
-pub use render::{coverage, coverage_into, Coverage, Mask, Renderer};
-pub use units::{Auv, Fapu};
+pub use pose::{rotation_derivatives, Pose, POSE_PARAMETERS};
+pub use render::{coverage, coverage_into, Coverage, Mask, Renderer, MOUTH_INTERIOR_YUV};
+pub use units::{Auv, Fapu, ANTAGONISTIC_PAIRS};

@@ -139,7 +139,7 @@ fn open_jaw_fills_the_mouth_dark() {
         points[40].position.y - points[87].position.y > 3.0,
         "the mouth opens"
     );
-    assert_eq!(out.y.get(x, y), candide::render::MOUTH_INTERIOR_YUV[0]);
+    assert_eq!(out.y.get(x, y), candide::MOUTH_INTERIOR_YUV[0]);
     assert_eq!(
         mask.data[y * w + x],
         255,

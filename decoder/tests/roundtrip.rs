@@ -123,7 +123,7 @@ fn encode_with_recalibration(options: ReinitOptions) -> (Encoded, Vec<EncoderNot
     }
     let stats = encoder.flush().unwrap();
     take(&mut encoder);
-    let mut bytes = facecodec_protocol::stream::signature().to_vec();
+    let mut bytes = facecodec_protocol::signature().to_vec();
     for p in &packets {
         bytes.extend(&p.data);
     }
@@ -228,4 +228,72 @@ fn recalibration_near_the_reference_pose_keeps_the_texture() {
     for ((n, r), v) in encoded.reconstructed.iter().zip(&d.values) {
         assert_eq!(r, v, "frame {n}");
     }
+}
+
+/// The datagram path: the committed clip's packets, as the encoder gave them, fed one by
+/// one to a packet-mode decoder with some parameter packets dropped (as a lossy
+/// transport would): every frame still comes out, in order; the frames of the lost
+/// packets are concealed and reported; what came through is what the encoder sent.
+#[test]
+fn packets_one_by_one_with_some_lost() {
+    use facecodec_decoder::Notice;
+    // 2000 bit/s: a packet every 1/4 s, so there are packets to lose.
+    let encoded = encode_clip(2000.0);
+    let full = decode_packets(encoded.packets.iter().map(|p| p.data.as_slice()));
+    assert!(full.fatal.is_none(), "{:?}", full.fatal);
+    assert!(full.notices.is_empty(), "{:?}", full.notices);
+    assert_eq!(full.values, decode_bytes(&encoded.bytes, 4096).values);
+    // Every packet that may travel as a datagram fits the maximum packet size; the
+    // ones that must arrive (header, texture) say so.
+    for p in &encoded.packets {
+        if p.reliable {
+            assert!(p.kind.must_arrive() || p.data.len() > encoded.stats.max_packet_bytes as usize);
+        } else {
+            assert!(
+                p.data.len() <= encoded.stats.max_packet_bytes as usize,
+                "{p:?}"
+            );
+        }
+    }
+    assert!(encoded
+        .packets
+        .iter()
+        .any(|p| p.kind == PacketKind::ReferenceTexture && p.reliable));
+    let droppable: Vec<usize> = encoded
+        .packets
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.kind == PacketKind::Parameters)
+        .map(|(k, _)| k)
+        .collect();
+    assert!(droppable.len() >= 3, "{droppable:?}");
+    // Drop every other parameter packet from the second on.
+    let lost: Vec<usize> = droppable.iter().copied().skip(1).step_by(2).collect();
+    let kept = encoded
+        .packets
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| !lost.contains(k))
+        .map(|(_, p)| p.data.as_slice());
+    let d = decode_packets(kept);
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.indices, (0..30).collect::<Vec<u64>>());
+    let concealed: u64 = d
+        .notices
+        .iter()
+        .map(|n| match n {
+            Notice::Concealed { count, .. } => *count,
+            _ => 0,
+        })
+        .sum();
+    assert!(concealed > 0, "losses are reported: {:?}", d.notices);
+    // A corrupt datagram is damage, never a panic or a fatal error.
+    let mut packets: Vec<Vec<u8>> = encoded.packets.iter().map(|p| p.data.clone()).collect();
+    let last = packets.len() - 2;
+    packets[last][3] ^= 0x40;
+    packets.insert(3, vec![0x45, 0xff, 0xff]);
+    let d = decode_packets(packets.iter().map(Vec::as_slice));
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.frames.len(), 30);
+    assert!(d.notices.iter().any(|n| matches!(n, Notice::Damaged(_))));
 }

@@ -24,7 +24,7 @@ fn carphone_at_300_and_2000_bit_per_second() {
         config.bitrate_bps = rate;
         config.frame_count = Some(frames.len() as u64);
         let mut encoder = Encoder::new(model.clone(), config).unwrap();
-        let mut bytes = facecodec_protocol::stream::signature().to_vec();
+        let mut bytes = facecodec_protocol::signature().to_vec();
         for f in &frames {
             encoder.send_frame(f.clone()).unwrap();
             while let Some(p) = encoder.receive_packet() {

@@ -92,7 +92,7 @@ impl Encoder {
         let mut reinit = config.reinit;
         if reinit.min_gap_frames == 0 {
             // At most one re-fit a second: a face-mesh run is 10-30 ms.
-            reinit.min_gap_frames = config.format.fps_f64().ceil() as usize;
+            reinit.min_gap_frames = config.format.fps_f64().ceil() as u64;
         }
         Ok(Encoder {
             model,
@@ -163,7 +163,7 @@ impl Encoder {
     /// face is fitted again and a Recalibration sent (with a new reference texture
     /// when the pose has moved away from the reference's).
     pub fn request_recalibration(&mut self) {
-        let next = self.stream.as_ref().map_or(0, Stream::frames) as usize;
+        let next = self.stream.as_ref().map_or(0, Stream::frames);
         self.machine.on_lost(next, LostReason::Requested);
     }
 
@@ -294,7 +294,7 @@ impl Encoder {
             None => match self.calibrator()?.calibrate(&frame)? {
                 Some(c) => c,
                 None => {
-                    self.machine.on_calibration(input as usize, None);
+                    self.machine.on_calibration(input, None);
                     if self.waited == 0 {
                         self.outputs
                             .push_back(EncoderOutput::Notice(Notice::WaitingForFace { input }));
@@ -337,7 +337,7 @@ impl Encoder {
         let Some(index) = self.stream.as_ref().map(Stream::frames) else {
             return Ok(());
         };
-        let slot = index as usize;
+        let slot = index;
         if self.machine.needs_calibration() && self.machine.should_attempt(slot) {
             self.refit(frame, slot)?;
         }
@@ -380,7 +380,7 @@ impl Encoder {
 
     /// A calibration attempt after a loss; a fit with another camera than the stream's
     /// is no fit (a Recalibration does not carry a camera).
-    fn refit(&mut self, frame: &Frame, slot: usize) -> Result<(), EncoderError> {
+    fn refit(&mut self, frame: &Frame, slot: u64) -> Result<(), EncoderError> {
         let reset = self.machine.take_reset();
         let camera = self.stream.as_ref().map(|s| s.header().camera);
         let calibrator = self.calibrator()?;
@@ -406,7 +406,7 @@ impl Encoder {
             self.move_packets();
             self.outputs
                 .push_back(EncoderOutput::Notice(Notice::Recalibrated {
-                    frame: slot as u64,
+                    frame: slot,
                     new_texture: needs_texture,
                 }));
         }

@@ -12,7 +12,7 @@
 //! let mut config = EncoderConfig::new(source.format());
 //! config.bitrate_bps = 600.0;
 //! let mut encoder = Encoder::new(Model::candide3(), config)?;
-//! let mut stream = facecodec_protocol::stream::signature().to_vec();
+//! let mut stream = facecodec_protocol::signature().to_vec();
 //! while let Some(frame) = source.next_frame()? {
 //!     encoder.send_frame(frame)?;
 //!     while let Some(out) = encoder.receive() {

@@ -55,7 +55,7 @@ pub struct EncodedPacket {
     /// The packet.
     pub packet: Packet,
     /// Its bytes as framed on the wire (SPEC §3: type, length, payload, check). A file
-    /// or pipe stream is the signature (`facecodec_protocol::stream::signature()`)
+    /// or pipe stream is the signature (`facecodec_protocol::signature()`)
     /// followed by these, in order; a datagram carries exactly one.
     pub data: Vec<u8>,
     /// The frame slot it was completed at (the 2-s windows of the rate rule count it

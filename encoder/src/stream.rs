@@ -8,8 +8,8 @@ use crate::packet::{EncodedPacket, PacketKind};
 use crate::stats::EncodeStats;
 use crate::EncoderError;
 use candide::{Camera, FaceState, Frame, Model};
-use facecodec_protocol::packet::texture_codec;
-use facecodec_protocol::stream::SIGNATURE_LEN;
+use facecodec_protocol::texture_codec;
+use facecodec_protocol::SIGNATURE_LEN;
 use facecodec_protocol::{
     encode_texture, Header, Packet, PacketConfig, ParameterEncoder, RateConfig, RateController,
     ReferenceTexture,

@@ -91,13 +91,13 @@ fn spliced_blank_frames_make_the_machine_wait_redetect_and_resume() {
         // Watch the face flag while calibrated, as the encoder does.
         if !machine.needs_calibration() {
             let flag = cal.face_flag(frame).unwrap_or_else(|e| panic!("{e}"));
-            if let Some(e) = machine.on_face_flag(k, flag) {
+            if let Some(e) = machine.on_face_flag(k as u64, flag) {
                 events.push(e);
             }
         }
         events.push(
             machine
-                .step(k, frame, &mut cal)
+                .step(k as u64, frame, &mut cal)
                 .unwrap_or_else(|e| panic!("{e}")),
         );
     }

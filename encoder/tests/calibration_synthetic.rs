@@ -270,7 +270,7 @@ fn machine_waits_on_blank_frames_then_calibrates_loses_and_resumes() {
             e,
             CalibrationEvent::WaitingForFace {
                 frame: k,
-                frames_without_face: k + 1
+                frames_without_face: k as usize + 1
             }
         );
     }

@@ -2,6 +2,7 @@
 
 /// Everything that can go wrong when loading or running the two networks.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum FaceMeshError {
     /// The embedded ONNX file could not be loaded or optimised by tract.
     #[error("loading the {model} model: {message}")]

@@ -27,12 +27,12 @@ impl Display {
 
     /// Frame pixel-centre coordinates to display coordinates: a continuous space with
     /// square pixels whose origin is the top-left corner of the picture.
-    pub fn to_display(&self, p: DVec2) -> DVec2 {
+    pub fn to_display(self, p: DVec2) -> DVec2 {
         DVec2::new((p.x + 0.5) * self.pixel_aspect, p.y + 0.5)
     }
 
     /// The inverse of [`Display::to_display`].
-    pub fn to_frame(&self, d: DVec2) -> DVec2 {
+    pub fn to_frame(self, d: DVec2) -> DVec2 {
         DVec2::new(d.x / self.pixel_aspect - 0.5, d.y - 0.5)
     }
 

@@ -13,13 +13,13 @@
 //!
 //! [`face_oval_mask`] is the project's official "face region" (used for face PSNR).
 
-pub mod detector;
-pub mod error;
-pub mod image;
-pub mod mesh;
-pub mod oval;
+mod detector;
+mod error;
+mod image;
+mod mesh;
+mod oval;
 pub mod topology;
-pub mod tracker;
+mod tracker;
 
 pub use detector::{Detection, FaceDetector};
 pub use error::{FaceMeshError, Result};

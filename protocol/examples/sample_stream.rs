@@ -23,7 +23,7 @@ fn main() -> Result<()> {
     )?;
     writer.write_into(
         &Packet::ReferenceTexture(ReferenceTexture {
-            codec: packet::texture_codec::JPEG_PLANES,
+            codec: texture_codec::JPEG_PLANES,
             frame_index: 0,
             data: texture,
         }),

@@ -8,7 +8,11 @@ use std::fmt::Write;
 /// `frame,theta_h,theta_v,theta_r,t_h,t_v,t_r,<AU names>`: rotations in radians,
 /// translations in pels, AU values (the header's units, in its order).
 pub fn parameters_csv_header(aus: &[Auv]) -> String {
-    let mut line = String::from("frame,theta_h,theta_v,theta_r,t_h,t_v,t_r");
+    let mut line = String::from("frame");
+    for name in candide::POSE_PARAMETERS {
+        line.push(',');
+        line.push_str(name);
+    }
     for au in aus {
         line.push(',');
         line.push_str(au.name());

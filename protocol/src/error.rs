@@ -8,6 +8,7 @@ use thiserror::Error;
 pub type Result<T, E = ProtocolError> = std::result::Result<T, E>;
 
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum ProtocolError {
     /// The first bytes of a stream are not the facecodec signature (SPEC.md §2).
     #[error("not a facecodec stream: signature {0:02x?}, expected \"FCDC\"")]

@@ -3,42 +3,49 @@
 //! Sans-IO (bytes in, structs out): no files, no sockets. The byte layout is specified in
 //! `protocol/SPEC.md`; section numbers in comments refer to it.
 //!
-//! - [`packet`]: the packets (Header, ReferenceTexture, Recalibration, Refresh,
-//!   Parameters, End, reserved NewReference / RegionPatch) and their framing.
-//! - [`stream`]: [`StreamWriter`] (packets → bytes) and the incremental, resynchronising
-//!   [`StreamReader`] (byte chunks → packets).
-//! - [`params`]: [`ParameterEncoder`] / [`ParameterDecoder`]: closed-loop DPCM,
-//!   quantisation, skip/interpolation, concealment, adaptive binary arithmetic coding.
-//! - [`rate`]: [`RateController`], the 2-s sliding-window rate control.
-//! - [`texture`]: the reference texture as three grayscale JPEG planes.
-//! - [`csv`]: parameter vectors as CSV rows (the CLIs' `--parameters`).
-//! - [`session`]: [`StreamDecoder`], the receiving side in one object (bytes → header,
-//!   texture, per-frame parameters, damage reports).
+//! - The packets ([`Packet`]: Header, ReferenceTexture, Recalibration, Refresh,
+//!   Parameters, End, the reserved NewReference / RegionPatch) and their framing
+//!   ([`decode_packet`], [`Packet::to_bytes`], the limits [`Limits`]).
+//! - [`StreamWriter`] (packets → bytes) and the incremental, resynchronising
+//!   [`StreamReader`] (byte chunks → packets); [`signature`] starts a file stream.
+//! - [`ParameterEncoder`] / [`ParameterDecoder`]: closed-loop DPCM, quantisation,
+//!   skip/interpolation, concealment, adaptive binary arithmetic coding; [`PacketConfig`]
+//!   says how frames go into packets (and how large one may be).
+//! - [`RateController`], the 2-s sliding-window rate control.
+//! - The reference texture as three grayscale JPEG planes ([`encode_texture`],
+//!   [`decode_texture`]).
+//! - Parameter vectors as CSV rows ([`parameters_csv_header`], the CLIs' `--parameters`).
+//! - [`StreamDecoder`], the receiving side in one object (bytes or packets → header,
+//!   texture, per-frame parameters, damage reports), one packet at a time.
+//! - [`trajectories`]: synthetic parameter signals for tests and examples.
 
-pub mod arith;
-pub mod bytes;
-pub mod csv;
-pub mod error;
-pub mod packet;
-pub mod params;
-pub mod quant;
-pub mod rate;
-pub mod session;
-pub mod stream;
-pub mod texture;
+mod arith;
+mod bytes;
+mod csv;
+mod error;
+mod packet;
+mod params;
+mod quant;
+mod rate;
+mod session;
+mod stream;
+mod texture;
 pub mod trajectories;
 
+pub use bytes::{crc16, crc32};
 pub use csv::{parameters_csv_header, parameters_csv_row};
 pub use error::{ProtocolError, Result};
 pub use packet::{
-    decode_packet, Header, Limits, Packet, Parameters, Recalibration, ReferenceTexture, Refresh,
+    decode_packet, kind, texture_codec, Header, Limits, Packet, Parameters, Recalibration,
+    ReferenceTexture, Refresh, MAGIC, MAX_DIMENSION, MAX_FRAMES_PER_PACKET, MAX_SHAPE_UNITS,
+    VERSION_MAJOR, VERSION_MINOR,
 };
 pub use params::{
     DecoderEvent, FrameControl, FrameKind, FrameOrigin, PacketConfig, ParameterDecoder,
     ParameterEncoder, PushReport, Trial, MIN_PACKET_BYTES,
 };
-pub use quant::{QuantTable, MAX_Q, POSE_COUNT};
+pub use quant::{knob_factor, QuantTable, MAX_Q, POSE_COUNT};
 pub use rate::{RateConfig, RateController, RateReport};
 pub use session::{StreamDecoder, StreamEvent};
-pub use stream::{StreamReader, StreamWriter};
+pub use stream::{signature, StreamReader, StreamWriter, SIGNATURE_LEN};
 pub use texture::{decode_texture, encode_texture, DEFAULT_TEXTURE_QUALITY};

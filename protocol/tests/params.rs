@@ -66,6 +66,63 @@ fn decoder_matches_encoder_reconstruction_exactly() {
     assert!(origins.contains(&FrameOrigin::Refresh));
 }
 
+/// With a maximum packet size, Parameters packets close before they would grow past
+/// it (measured exactly), the frames still decode bit-exactly, and a limit below what
+/// one frame may need is refused.
+#[test]
+fn packets_never_exceed_the_maximum_size() {
+    let model = Model::candide3();
+    let h = header(&model);
+    let traj = jerky(300, 30.0, 8, 3);
+    let max = MIN_PACKET_BYTES;
+    let mut enc = ParameterEncoder::new(
+        &h,
+        PacketConfig {
+            // Far more frames than fit: the size closes every packet.
+            frames_per_packet: 1000,
+            max_packet_bytes: Some(max),
+        },
+    )
+    .unwrap();
+    for x in &traj {
+        // The finest knob: the largest frames.
+        enc.push(x, FrameControl::code(0)).unwrap();
+    }
+    enc.finish().unwrap();
+    let packets = enc.take_packets();
+    let sizes: Vec<usize> = packets
+        .iter()
+        .map(|p| p.to_bytes().unwrap().len())
+        .collect();
+    assert!(sizes.len() > 3, "the limit split the frames: {sizes:?}");
+    assert!(sizes.iter().all(|&n| n <= max), "{sizes:?}");
+    // Packets are full, not cut needlessly short.
+    let params: Vec<usize> = packets
+        .iter()
+        .zip(&sizes)
+        .filter(|(p, _)| matches!(p, Packet::Parameters(_)))
+        .map(|(_, &n)| n)
+        .collect();
+    assert!(
+        params[..params.len() - 1].iter().all(|&n| n > max - 120),
+        "{params:?}"
+    );
+    let recon = enc.take_reconstructed();
+    let frames = frames_of(&decode_all(&h, &packets));
+    assert_eq!(frames.len(), 300);
+    for ((n, v), (m, w, _)) in recon.iter().zip(&frames) {
+        assert_eq!((n, v), (m, w));
+    }
+    assert!(ParameterEncoder::new(
+        &h,
+        PacketConfig {
+            frames_per_packet: 10,
+            max_packet_bytes: Some(MIN_PACKET_BYTES - 1),
+        },
+    )
+    .is_err());
+}
+
 #[test]
 fn closed_loop_error_is_bounded_by_half_a_step() {
     let model = Model::candide3();

@@ -2,9 +2,9 @@
 //! flips, hostile lengths, signature and version, datagrams.
 
 use candide::{Auv, Frame, Model};
-use facecodec_protocol::packet::{kind, Limits};
 use facecodec_protocol::trajectories::{smooth, SplitMix};
 use facecodec_protocol::*;
+use facecodec_protocol::{kind, Limits};
 
 fn header(model: &Model) -> Header {
     let mut h = Header::new(model, 176, 144, (30, 1), &Auv::TRACKED);
@@ -21,7 +21,7 @@ fn sample_packets(model: &Model) -> Vec<Packet> {
     let mut packets = vec![Packet::Header(Box::new(h.clone()))];
     let frame = Frame::filled(176, 144, 120, 100, 140);
     packets.push(Packet::ReferenceTexture(ReferenceTexture {
-        codec: packet::texture_codec::JPEG_PLANES,
+        codec: texture_codec::JPEG_PLANES,
         frame_index: 0,
         data: encode_texture(&frame, 50).unwrap(),
     }));
@@ -143,7 +143,7 @@ fn truncation_at_every_offset_never_panics_and_keeps_a_prefix() {
     let packets = sample_packets(&model);
     let bytes = write_all(&packets);
     // Packet boundaries: after the signature and after each packet.
-    let mut boundaries = vec![stream::SIGNATURE_LEN];
+    let mut boundaries = vec![SIGNATURE_LEN];
     for p in &packets {
         let last = *boundaries.last().unwrap();
         boundaries.push(last + p.to_bytes().unwrap().len());
@@ -234,7 +234,7 @@ fn resync_after_garbage_between_packets() {
 #[test]
 fn hostile_lengths_are_limit_errors_not_allocations() {
     // A Parameters packet claiming 200 MB: refused at once (no waiting for the bytes).
-    let mut bytes = stream::signature().to_vec();
+    let mut bytes = signature().to_vec();
     bytes.push(kind::PARAMETERS);
     bytes.extend_from_slice(&[0x80, 0x80, 0x80, 0x60]);
     let mut r = StreamReader::new();
@@ -254,7 +254,7 @@ fn hostile_lengths_are_limit_errors_not_allocations() {
         ..Limits::default()
     };
     let mut r = StreamReader::with_limits(tiny);
-    r.feed(&stream::signature());
+    r.feed(&signature());
     let mut p = Packet::End { frame_count: 3 }.to_bytes().unwrap();
     r.feed(&p);
     assert_eq!(r.poll().unwrap(), Some(Packet::End { frame_count: 3 }));
@@ -323,7 +323,7 @@ fn random_bytes_never_panic() {
         let len = (rng.next_u64() % 300) as usize;
         let mut bytes: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
         if rng.next_u64() % 2 == 0 {
-            let mut s = stream::signature().to_vec();
+            let mut s = signature().to_vec();
             s.append(&mut bytes);
             bytes = s;
         }
@@ -389,7 +389,7 @@ fn damaged_length_does_not_stall_a_live_stream() {
         .filter(|p| matches!(p, Packet::Parameters(_) | Packet::Refresh(_)))
         .collect();
     assert!(small.len() >= 4);
-    let mut bytes = stream::signature().to_vec();
+    let mut bytes = signature().to_vec();
     let mut first = small[0].to_bytes().unwrap();
     // type, then a 2-byte length of 16000 in place of the 1-byte one.
     first.splice(1..2, [0x80 | (16000 & 0x7f) as u8, (16000 >> 7) as u8]);

@@ -52,7 +52,7 @@ pub fn encode_clip(bitrate: f64) -> Encoded {
     while let Some(p) = encoder.receive_packet() {
         packets.push(p);
     }
-    let mut bytes = facecodec_protocol::stream::signature().to_vec();
+    let mut bytes = facecodec_protocol::signature().to_vec();
     for p in &packets {
         bytes.extend(&p.data);
     }

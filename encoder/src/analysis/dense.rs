@@ -125,7 +125,7 @@ pub struct DenseEstimator {
     state: FaceState,
     gain: f64,
     offset: f64,
-    frame_index: usize,
+    frame_index: u64,
     projection: ProjectedJacobians,
     corners: Vec<[f32; 2]>,
     residuals: Vec<f32>,

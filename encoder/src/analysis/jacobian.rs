@@ -3,7 +3,7 @@
 //! Same formulas as `candide::ShapedFace::jacobian` (tested against finite
 //! differences there), specialised: dense AU tables, no allocation per call.
 
-use candide::pose::rotation_derivatives;
+use candide::rotation_derivatives;
 use candide::{Camera, FaceState, Model};
 use glam::{DVec2, DVec3};
 
@@ -61,7 +61,7 @@ impl Channel {
 }
 
 /// Antagonistic AU pairs estimated as one signed channel: (positive, negative).
-pub use candide::units::ANTAGONISTIC_PAIRS as ANTAGONISTS;
+pub use candide::ANTAGONISTIC_PAIRS as ANTAGONISTS;
 
 /// Dense per-vertex displacements of the estimated channels.
 #[derive(Debug, Clone)]

@@ -55,7 +55,7 @@ pub enum TrackingEvent {
 /// The result of analysing one frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FrameAnalysis {
-    pub frame: usize,
+    pub frame: u64,
     /// The absolute model state for this frame (pose, shape, all AUs).
     pub state: FaceState,
     /// Robust residual of the fit (grey levels, a σ estimate).
@@ -149,7 +149,7 @@ pub(crate) fn conclude_frame(
     basis: &jacobian::VertexBasis,
     projection: &mut jacobian::ProjectedJacobians,
     state: &FaceState,
-    frame: usize,
+    frame: u64,
     residual: f64,
     residual_limit: f64,
     min_visible: f64,

@@ -61,7 +61,7 @@ pub struct PaperEstimator {
     unit_vertices: Vec<Vec<usize>>,
     state: FaceState,
     previous: Option<GradientImage>,
-    frame_index: usize,
+    frame_index: u64,
     projection: ProjectedJacobians,
 }
 

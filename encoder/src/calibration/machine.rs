@@ -23,7 +23,7 @@ pub struct ReinitOptions {
     /// Frames from one calibration to the next attempt after a loss: a fit costs a
     /// face-mesh run, and a face that keeps failing must not cost one every frame
     /// (the encoder sets it to one second of frames; 0: try every frame).
-    pub min_gap_frames: usize,
+    pub min_gap_frames: u64,
 }
 
 impl Default for ReinitOptions {
@@ -87,27 +87,27 @@ pub enum Phase {
 pub enum CalibrationEvent {
     /// Still no face since the start: keep waiting (nothing to encode yet).
     WaitingForFace {
-        frame: usize,
+        frame: u64,
         frames_without_face: usize,
     },
     /// The first calibration: send the header and this frame as the reference texture.
     Calibrated {
-        frame: usize,
+        frame: u64,
         calibration: Box<Calibration>,
     },
     /// Calibrated and not lost: nothing for calibration to do.
-    Tracking { frame: usize },
+    Tracking { frame: u64 },
     /// The face was just lost.
-    Lost { frame: usize, reason: LostReason },
+    Lost { frame: u64, reason: LostReason },
     /// Lost and not found again in this frame.
-    Searching { frame: usize, frames_lost: usize },
+    Searching { frame: u64, frames_lost: usize },
     /// Lost, then tracked well again by motion analysis alone (no new fit).
-    Recovered { frame: usize, frames_lost: usize },
+    Recovered { frame: u64, frames_lost: usize },
     /// Found and fitted again after a loss. `needs_texture`: the pose differs from the
     /// reference's, so a new reference texture (this frame) must be sent; otherwise the
     /// old reference stays valid and tracking restarts from `calibration`'s state.
     Recalibrated {
-        frame: usize,
+        frame: u64,
         calibration: Box<Calibration>,
         needs_texture: bool,
         frames_lost: usize,
@@ -126,7 +126,7 @@ pub struct CalibrationMachine {
     /// Set on a loss: the calibrator's tracking state must be dropped before searching.
     reset_pending: bool,
     /// Frame of the last (re)calibration.
-    last_calibration: usize,
+    last_calibration: u64,
 }
 
 impl CalibrationMachine {
@@ -155,7 +155,7 @@ impl CalibrationMachine {
     /// Whether frame `frame` should be handed to the calibrator: always while waiting
     /// for the first face; after a loss, once [`ReinitOptions::min_gap_frames`] have
     /// passed since the last calibration.
-    pub fn should_attempt(&self, frame: usize) -> bool {
+    pub fn should_attempt(&self, frame: u64) -> bool {
         match self.phase {
             Phase::WaitingForFace { .. } => true,
             Phase::Lost { .. } => frame >= self.last_calibration + self.options.min_gap_frames,
@@ -177,11 +177,7 @@ impl CalibrationMachine {
     }
 
     /// The result of a calibration attempt on frame `frame` (None: no face found).
-    pub fn on_calibration(
-        &mut self,
-        frame: usize,
-        result: Option<Calibration>,
-    ) -> CalibrationEvent {
+    pub fn on_calibration(&mut self, frame: u64, result: Option<Calibration>) -> CalibrationEvent {
         match (&mut self.phase, result) {
             (
                 Phase::WaitingForFace {
@@ -244,13 +240,13 @@ impl CalibrationMachine {
     }
 
     /// Motion analysis (or anything else) says the face is lost. Ignored unless calibrated.
-    pub fn on_lost(&mut self, frame: usize, reason: LostReason) -> Option<CalibrationEvent> {
+    pub fn on_lost(&mut self, frame: u64, reason: LostReason) -> Option<CalibrationEvent> {
         matches!(self.phase, Phase::Calibrated).then(|| self.lose(frame, reason))
     }
 
     /// Motion analysis tracked frame `frame` well: a face that was lost and is tracked
     /// again without a new fit counts as found (nothing is sent for it).
-    pub fn on_tracking(&mut self, frame: usize) -> Option<CalibrationEvent> {
+    pub fn on_tracking(&mut self, frame: u64) -> Option<CalibrationEvent> {
         let Phase::Lost { frames_lost, .. } = self.phase else {
             return None;
         };
@@ -259,7 +255,7 @@ impl CalibrationMachine {
     }
 
     /// The face flag of this frame while calibrated (None: no face found at all).
-    pub fn on_face_flag(&mut self, frame: usize, flag: Option<f32>) -> Option<CalibrationEvent> {
+    pub fn on_face_flag(&mut self, frame: u64, flag: Option<f32>) -> Option<CalibrationEvent> {
         let lost = flag.is_none_or(|f| f < self.options.min_face_flag);
         if lost {
             self.on_lost(frame, LostReason::FaceFlag { flag })
@@ -268,7 +264,7 @@ impl CalibrationMachine {
         }
     }
 
-    fn lose(&mut self, frame: usize, reason: LostReason) -> CalibrationEvent {
+    fn lose(&mut self, frame: u64, reason: LostReason) -> CalibrationEvent {
         self.phase = Phase::Lost {
             reason: reason.clone(),
             frames_lost: 0,
@@ -282,7 +278,7 @@ impl CalibrationMachine {
     /// caller's (`on_face_flag`, `on_lost`).
     pub fn step(
         &mut self,
-        frame_index: usize,
+        frame_index: u64,
         frame: &Frame,
         calibrator: &mut dyn Calibrator,
     ) -> Result<CalibrationEvent> {

@@ -4,40 +4,17 @@
 
 mod args;
 mod reference;
+mod stats;
 
 use args::Args;
 use clap::Parser;
 use facecodec_cli::{hint_if_stdin_is_a_terminal, load_model, write_json, Output};
-use facecodec_decoder::{parameter_checksum, DecodeSummary, Decoder, Output as Decoded};
-use facecodec_quality::QualitySummary;
+use facecodec_decoder::{parameter_checksum, Decoder, Output as Decoded};
 use facecodec_video::{FrameSink, PngSink, VideoFormat, Y4mSink};
 use reference::Reference;
-use serde::Serialize;
+use stats::{summary_line, DecodeStats};
 use std::io::{IsTerminal, Read};
 use std::time::Instant;
-
-#[derive(Debug, Serialize)]
-struct DecodeStats {
-    frames: u64,
-    width: u32,
-    height: u32,
-    fps: f64,
-    stream_bytes: u64,
-    concealed_frames: u64,
-    repeated_frames: u64,
-    dropped_frames: u64,
-    damage_reports: u64,
-    truncated: bool,
-    decode_fps: f64,
-    /// FNV-1a of the decoded parameter vectors (f32 LE), hex.
-    parameter_checksum: String,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    frame_psnr_db: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    face_psnr_db: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    quality: Option<QualitySummary>,
-}
 
 /// Why `decode` stops: a sentence and an exit status (1: input or output, 2: options).
 struct Failure(i32, String);
@@ -211,29 +188,4 @@ fn run(args: &Args) -> Result<bool, Failure> {
         write_json(p, &stats)?;
     }
     Ok(!summary.damaged())
-}
-
-fn summary_line(s: &DecodeStats, summary: &DecodeSummary) -> String {
-    let mut line = format!(
-        "{} frames {}x{} at {:.2} fps, {:.0} fps decoded",
-        s.frames, s.width, s.height, s.fps, s.decode_fps
-    );
-    if let Some(q) = &s.quality {
-        match q.face_psnr_db {
-            Some(face) => line += &format!(", face {face:.2} dB"),
-            None => line += ", no face found on the reference",
-        }
-        line += &format!(", frame {:.2} dB", q.frame_psnr_db);
-    }
-    if summary.damaged() {
-        line += &format!(
-            "; damaged: {} frames concealed, {} repeated, {} dropped, {} damage reports{}",
-            summary.concealed_frames,
-            summary.repeated_frames,
-            summary.dropped_frames,
-            summary.damage_reports,
-            if summary.truncated { ", truncated" } else { "" }
-        );
-    }
-    line
 }

@@ -3,19 +3,20 @@
 //! [`Encoder`].
 
 mod args;
+mod report;
 
 use args::Args;
-use candide::{Frame, ShapedFace};
 use clap::Parser;
 use facecodec_cli::{hint_if_stdin_is_a_terminal, load_model, write_json, Output};
 use facecodec_encoder::calibration::Calibration;
-use facecodec_encoder::{EncodeStats, Encoder, EncoderConfig, EncoderError, EncoderOutput, Notice};
-use facecodec_video::{parse_rate, parse_size, FileSource, FrameSource, RawOptions, VideoError};
+use facecodec_encoder::{Encoder, EncoderConfig, EncoderError, EncoderOutput};
+use facecodec_video::{parse_rate, parse_size, FileSource, FrameSource, RawOptions};
+use report::{describe, summary, Overlay};
 use std::io::{IsTerminal, Write};
 use std::time::Instant;
 
 /// Why `encode` stops: a sentence and an exit status (1: input or output, 2: options).
-struct Failure(i32, String);
+pub(crate) struct Failure(i32, String);
 
 impl<E: std::fmt::Display> From<E> for Failure {
     fn from(e: E) -> Failure {
@@ -88,7 +89,7 @@ fn run(args: &Args) -> Result<(), Failure> {
             match o {
                 EncoderOutput::Packet(p) => {
                     if !wrote_signature {
-                        out.write_all(&facecodec_protocol::stream::signature())?;
+                        out.write_all(&facecodec_protocol::signature())?;
                         wrote_signature = true;
                     }
                     out.write_all(&p.data)?;
@@ -155,87 +156,4 @@ fn run(args: &Args) -> Result<(), Failure> {
         write_json(p, &stats)?;
     }
     Ok(())
-}
-
-fn summary(s: &EncodeStats) -> String {
-    let mut line = format!(
-        "{} frames ({:.1} s), parameters {:.0} bit/s, start-up texture {} bytes, all after it {:.0} bit/s, \
-         in all {:.0} bit/s, {:.0} fps",
-        s.frames,
-        s.seconds,
-        s.parameter_bitrate_bps,
-        s.texture_bytes,
-        s.after_texture_bitrate_bps,
-        s.total_bitrate_bps,
-        s.encode_fps.unwrap_or(0.0)
-    );
-    if s.tracking_loss_frames > 0 {
-        line += &format!(
-            "; tracking lost on {} frames, {} recalibrations",
-            s.tracking_loss_frames, s.recalibrations
-        );
-    }
-    line
-}
-
-fn describe(n: &Notice) -> String {
-    match n {
-        Notice::WaitingForFace { input } => format!("no face in frame {input}: waiting for one"),
-        Notice::FaceFound { input, copies } => format!(
-            "face found in frame {input}; frames 0..{} are sent as copies of it",
-            copies.saturating_sub(1)
-        ),
-        Notice::TrackingLost { frame, reason } => {
-            format!("tracking lost at frame {frame}: {reason}")
-        }
-        Notice::Recovered { frame } => format!("tracking recovered at frame {frame}"),
-        Notice::Recalibrated { frame, new_texture } => format!(
-            "recalibrated at frame {frame}{}",
-            if *new_texture {
-                " (new reference texture)"
-            } else {
-                ""
-            }
-        ),
-        Notice::MissingFrames { first, count } => {
-            format!("{count} frame slots from {first} got no frame: sent as skipped")
-        }
-        Notice::EarlyFrame { input } => format!("input frame {input} came too early: not used"),
-        other => format!("{other:?}"),
-    }
-}
-
-/// The tracked mesh drawn on the input, one PNG per frame.
-struct Overlay<'a> {
-    frame: &'a Frame,
-    format: &'a facecodec_video::VideoFormat,
-    model: &'a candide::Model,
-    camera: &'a candide::Camera,
-}
-
-impl Overlay<'_> {
-    fn write(
-        &self,
-        dir: &std::path::Path,
-        index: u64,
-        state: &candide::FaceState,
-    ) -> Result<(), Failure> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-        let points =
-            ShapedFace::new(self.model, &state.shape)?.project_state(self.camera, state)?;
-        let img = facecodec_video::draw::mesh_overlay(
-            self.frame,
-            self.format.siting,
-            self.model,
-            &points,
-            1,
-        );
-        let path = dir.join(format!("frame{index:04}.png"));
-        img.save(&path).map_err(|e| VideoError::Png {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Ok(())
-    }
 }

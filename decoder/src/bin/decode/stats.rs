@@ -1,0 +1,53 @@
+//! What `decode` reports: the `--stats` JSON and the summary line.
+
+use facecodec_decoder::DecodeSummary;
+use facecodec_quality::QualitySummary;
+use serde::Serialize;
+
+#[derive(Debug, Serialize)]
+pub struct DecodeStats {
+    pub frames: u64,
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    pub stream_bytes: u64,
+    pub concealed_frames: u64,
+    pub repeated_frames: u64,
+    pub dropped_frames: u64,
+    pub damage_reports: u64,
+    pub truncated: bool,
+    pub decode_fps: f64,
+    /// FNV-1a of the decoded parameter vectors (f32 LE), hex.
+    pub parameter_checksum: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame_psnr_db: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub face_psnr_db: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quality: Option<QualitySummary>,
+}
+
+pub fn summary_line(s: &DecodeStats, summary: &DecodeSummary) -> String {
+    let mut line = format!(
+        "{} frames {}x{} at {:.2} fps, {:.0} fps decoded",
+        s.frames, s.width, s.height, s.fps, s.decode_fps
+    );
+    if let Some(q) = &s.quality {
+        match q.face_psnr_db {
+            Some(face) => line += &format!(", face {face:.2} dB"),
+            None => line += ", no face found on the reference",
+        }
+        line += &format!(", frame {:.2} dB", q.frame_psnr_db);
+    }
+    if summary.damaged() {
+        line += &format!(
+            "; damaged: {} frames concealed, {} repeated, {} dropped, {} damage reports{}",
+            summary.concealed_frames,
+            summary.repeated_frames,
+            summary.dropped_frames,
+            summary.damage_reports,
+            if summary.truncated { ", truncated" } else { "" }
+        );
+    }
+    line
+}

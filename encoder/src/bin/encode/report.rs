@@ -1,0 +1,89 @@
+//! What `encode` tells the user: notices, the summary line, mesh overlays.
+
+use crate::Failure;
+use candide::{Frame, ShapedFace};
+use facecodec_encoder::{EncodeStats, Notice};
+use facecodec_video::VideoError;
+
+pub fn summary(s: &EncodeStats) -> String {
+    let mut line = format!(
+        "{} frames ({:.1} s), parameters {:.0} bit/s, start-up texture {} bytes, all after it {:.0} bit/s, \
+         in all {:.0} bit/s, {:.0} fps",
+        s.frames,
+        s.seconds,
+        s.parameter_bitrate_bps,
+        s.texture_bytes,
+        s.after_texture_bitrate_bps,
+        s.total_bitrate_bps,
+        s.encode_fps.unwrap_or(0.0)
+    );
+    if s.tracking_loss_frames > 0 {
+        line += &format!(
+            "; tracking lost on {} frames, {} recalibrations",
+            s.tracking_loss_frames, s.recalibrations
+        );
+    }
+    line
+}
+
+pub fn describe(n: &Notice) -> String {
+    match n {
+        Notice::WaitingForFace { input } => format!("no face in frame {input}: waiting for one"),
+        Notice::FaceFound { input, copies } => format!(
+            "face found in frame {input}; frames 0..{} are sent as copies of it",
+            copies.saturating_sub(1)
+        ),
+        Notice::TrackingLost { frame, reason } => {
+            format!("tracking lost at frame {frame}: {reason}")
+        }
+        Notice::Recovered { frame } => format!("tracking recovered at frame {frame}"),
+        Notice::Recalibrated { frame, new_texture } => format!(
+            "recalibrated at frame {frame}{}",
+            if *new_texture {
+                " (new reference texture)"
+            } else {
+                ""
+            }
+        ),
+        Notice::MissingFrames { first, count } => {
+            format!("{count} frame slots from {first} got no frame: sent as skipped")
+        }
+        Notice::EarlyFrame { input } => format!("input frame {input} came too early: not used"),
+        other => format!("{other:?}"),
+    }
+}
+
+/// The tracked mesh drawn on the input, one PNG per frame.
+pub struct Overlay<'a> {
+    pub frame: &'a Frame,
+    pub format: &'a facecodec_video::VideoFormat,
+    pub model: &'a candide::Model,
+    pub camera: &'a candide::Camera,
+}
+
+impl Overlay<'_> {
+    pub fn write(
+        &self,
+        dir: &std::path::Path,
+        index: u64,
+        state: &candide::FaceState,
+    ) -> Result<(), Failure> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let points =
+            ShapedFace::new(self.model, &state.shape)?.project_state(self.camera, state)?;
+        let img = facecodec_video::draw::mesh_overlay(
+            self.frame,
+            self.format.siting,
+            self.model,
+            &points,
+            1,
+        );
+        let path = dir.join(format!("frame{index:04}.png"));
+        img.save(&path).map_err(|e| VideoError::Png {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Ok(())
+    }
+}
