@@ -45,6 +45,12 @@ fn decoder_shows_exactly_what_the_encoder_predicted() {
     );
     // 2-s window cap (1.1 × target × 2 s).
     assert!(s.max_window_bits as f64 <= 2200.0, "{}", s.max_window_bits);
+    // The clip is 1 s: its one 10-s window holds every byte after the start-up texture.
+    assert_eq!(
+        s.max_window_10s_bits,
+        (s.total_bytes - s.header_bytes - s.texture_bytes) * 8
+    );
+    assert_eq!(s.window_10s_limit_bits, 1.1 * 1000.0 * 10.0);
 }
 
 #[test]
@@ -162,6 +168,10 @@ fn recalibration_switches_texture_and_geometry() {
     );
     assert_eq!(stats.recalibrations, 1);
     assert_eq!(stats.recalibration_textures, 1);
+    // Requested, not after a loss of over 1 s: not a recovery texture, so it counts in
+    // the 10-s window of all bytes after the start-up texture.
+    assert_eq!(stats.recovery_texture_bytes, 0);
+    assert!(stats.max_window_10s_bits >= stats.recalibration_texture_bytes * 8);
     assert!(
         stats.recalibration_texture_bytes > 1000 && stats.texture_bytes > 1000,
         "two textures: {stats:?}"

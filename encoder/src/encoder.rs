@@ -79,6 +79,8 @@ pub struct Encoder {
     finished: Option<EncodeStats>,
     keep_reconstructed: bool,
     initial: Option<Calibration>,
+    /// Slot where the face was lost (until it is found again).
+    lost_since: Option<u64>,
 }
 
 impl Encoder {
@@ -107,6 +109,7 @@ impl Encoder {
             finished: None,
             keep_reconstructed: false,
             initial: None,
+            lost_since: None,
             config,
         })
     }
@@ -164,7 +167,9 @@ impl Encoder {
     /// when the pose has moved away from the reference's).
     pub fn request_recalibration(&mut self) {
         let next = self.stream.as_ref().map_or(0, Stream::frames);
-        self.machine.on_lost(next, LostReason::Requested);
+        if self.machine.on_lost(next, LostReason::Requested).is_some() {
+            self.lost_since = Some(next);
+        }
     }
 
     /// The next frame, in the next frame slot.
@@ -351,6 +356,7 @@ impl Encoder {
                     detail: format!("{e:?}"),
                 };
                 if self.machine.on_lost(slot, reason).is_some() {
+                    self.lost_since = Some(slot);
                     self.outputs
                         .push_back(EncoderOutput::Notice(Notice::TrackingLost {
                             frame: index,
@@ -360,6 +366,7 @@ impl Encoder {
             }
             None => {
                 if self.machine.on_tracking(slot).is_some() {
+                    self.lost_since = None;
                     self.outputs
                         .push_back(EncoderOutput::Notice(Notice::Recovered { frame: index }));
                 }
@@ -400,8 +407,15 @@ impl Encoder {
             ..
         } = self.machine.on_calibration(slot, result)
         {
+            let lost_frames = slot - self.lost_since.take().unwrap_or(slot);
             if let Some(stream) = &mut self.stream {
-                stream.recalibrate(frame, &calibration.state, needs_texture, &mut self.packets)?;
+                stream.recalibrate(
+                    frame,
+                    &calibration.state,
+                    needs_texture,
+                    lost_frames,
+                    &mut self.packets,
+                )?;
             }
             self.move_packets();
             self.outputs

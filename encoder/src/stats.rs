@@ -16,7 +16,8 @@ pub struct EncodeStats {
     /// The start-up ReferenceTexture packet (framing included).
     pub texture_bytes: u64,
     pub texture_quality: u8,
-    /// The ReferenceTexture packets sent with recalibrations (framing included).
+    /// Every ReferenceTexture packet sent with a recalibration (framing included),
+    /// recovery textures among them.
     #[serde(default)]
     pub recalibration_texture_bytes: u64,
     /// Parameter-stream packets: Parameters, Refresh, End and Recalibration (framing
@@ -38,6 +39,19 @@ pub struct EncodeStats {
     pub max_window_bits: u64,
     pub window_limit_bits: f64,
     pub window_violations: u64,
+    /// Largest 10-s window of every byte after the start-up texture (recovery textures
+    /// apart), in bits, its cap (1.1 × target × 10 s) and the windows over it
+    /// (SPEC §6.1).
+    #[serde(default)]
+    pub max_window_10s_bits: u64,
+    #[serde(default)]
+    pub window_10s_limit_bits: f64,
+    #[serde(default)]
+    pub window_10s_violations: u64,
+    /// New reference textures sent after the face was lost for over 1 s (at most one
+    /// per 10 s): counted apart from the 10-s windows (SPEC §6.1).
+    #[serde(default)]
+    pub recovery_texture_bytes: u64,
     /// Frames where analysis reported tracking loss.
     pub tracking_loss_frames: u64,
     /// Recalibrations sent.

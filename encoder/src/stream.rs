@@ -75,6 +75,51 @@ pub fn build_header(
     Ok(h)
 }
 
+/// The largest sum of bits over any window of `window` consecutive frame slots.
+#[derive(Debug, Clone)]
+struct WindowMeter {
+    window: u64,
+    /// (slot, bits) of the slots in the current window, oldest first.
+    slots: VecDeque<(u64, u64)>,
+    sum: u64,
+    max: u64,
+    limit: f64,
+    violations: u64,
+}
+
+impl WindowMeter {
+    fn new(window: u64, limit: f64) -> WindowMeter {
+        WindowMeter {
+            window: window.max(1),
+            slots: VecDeque::new(),
+            sum: 0,
+            max: 0,
+            limit,
+            violations: 0,
+        }
+    }
+
+    /// `bits` in `slot` (slots never go back).
+    fn add(&mut self, slot: u64, bits: u64) {
+        while let Some(&(s, b)) = self.slots.front() {
+            if s + self.window > slot {
+                break;
+            }
+            self.sum -= b;
+            self.slots.pop_front();
+        }
+        match self.slots.back_mut() {
+            Some((s, b)) if *s == slot => *b += bits,
+            _ => self.slots.push_back((slot, bits)),
+        }
+        self.sum += bits;
+        self.max = self.max.max(self.sum);
+        if bits > 0 && self.sum as f64 > self.limit {
+            self.violations += 1;
+        }
+    }
+}
+
 pub(crate) struct Stream {
     model: Model,
     config: EncoderConfig,
@@ -97,6 +142,11 @@ pub(crate) struct Stream {
     missing_frames: u64,
     residual_sum: f64,
     largest_packet: u64,
+    /// Every byte after the start-up texture, by slot (SPEC §6.1's 10-s rule).
+    all_bytes: WindowMeter,
+    recovery_texture_bytes: u64,
+    /// Slot of the last recovery texture (one per 10 s at most).
+    last_recovery: Option<u64>,
     /// The last parameter vector coded (a missing slot repeats it, skipped).
     last_parameters: Vec<f32>,
     reconstructed: Vec<(u64, Vec<f32>)>,
@@ -159,6 +209,12 @@ impl Stream {
             missing_frames: 0,
             residual_sum: 0.0,
             largest_packet: 0,
+            all_bytes: WindowMeter::new(
+                (10.0 * fps).round() as u64,
+                1.1 * config.bitrate_bps * 10.0,
+            ),
+            recovery_texture_bytes: 0,
+            last_recovery: None,
             reconstructed: Vec::new(),
             keep_reconstructed: false,
             finished: None,
@@ -166,7 +222,7 @@ impl Stream {
         };
         let n = stream.emit(Packet::Header(Box::new(header)), out)?;
         stream.header_bytes += n;
-        stream.texture_bytes = stream.write_texture(reference, out)?;
+        stream.texture_bytes = stream.write_texture(reference, false, out)?;
         Ok(stream)
     }
 
@@ -186,14 +242,20 @@ impl Stream {
         std::mem::take(&mut self.reconstructed)
     }
 
-    /// Frames each with a packet: its bytes, its slot, whether it must arrive.
-    fn emit(
+    /// Frames a packet: its bytes, its slot, whether it must arrive. Packets after the
+    /// start-up texture count in the 10-s windows, unless `apart` (a recovery texture).
+    fn emit_as(
         &mut self,
         packet: Packet,
+        apart: bool,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<u64, EncoderError> {
         let data = packet.to_bytes()?;
         let n = data.len() as u64;
+        // The header and the start-up texture come before `texture_bytes` is set.
+        if self.texture_bytes > 0 && !apart {
+            self.all_bytes.add(self.frames, n * 8);
+        }
         self.stream_bytes += n;
         self.largest_packet = self.largest_packet.max(n);
         let kind = PacketKind::of(&packet).ok_or_else(|| {
@@ -209,11 +271,20 @@ impl Stream {
         Ok(n)
     }
 
+    fn emit(
+        &mut self,
+        packet: Packet,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<u64, EncoderError> {
+        self.emit_as(packet, false, out)
+    }
+
     /// Sends `frame` as the reference texture at the chosen quality, or the best that
     /// fits the budget; returns the packet's bytes.
     fn write_texture(
         &mut self,
         frame: &Frame,
+        apart: bool,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<u64, EncoderError> {
         let (q, data) = match self.config.texture_quality {
@@ -225,12 +296,13 @@ impl Stream {
             }
         };
         self.texture_quality = q;
-        self.emit(
+        self.emit_as(
             Packet::ReferenceTexture(ReferenceTexture {
                 codec: texture_codec::JPEG_PLANES,
                 frame_index: self.frames,
                 data,
             }),
+            apart,
             out,
         )
     }
@@ -296,11 +368,14 @@ impl Stream {
     /// pushed) becomes the reference texture and `state` its calibration; without, the
     /// reference texture stays and tracking restarts from `state` with the reference's
     /// shape (the person has not changed; the texture's geometry stays valid).
+    /// `lost_frames`: how long the face was lost: a texture after more than a second
+    /// is a recovery texture (SPEC §6.1), counted apart if none came in the last 10 s.
     pub(crate) fn recalibrate(
         &mut self,
         reference: &Frame,
         state: &FaceState,
         new_texture: bool,
+        lost_frames: u64,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(), EncoderError> {
         self.check_size(reference)?;
@@ -323,7 +398,19 @@ impl Stream {
         self.rate.record_extra(bits);
         self.drain(out)?;
         if new_texture {
-            self.recalibration_texture_bytes += self.write_texture(reference, out)?;
+            let fps = self.config.format.fps_f64();
+            let second = fps.ceil() as u64;
+            let ten_seconds = (10.0 * fps).round() as u64;
+            let recovery = lost_frames > second
+                && self
+                    .last_recovery
+                    .is_none_or(|s| self.frames >= s + ten_seconds);
+            let n = self.write_texture(reference, recovery, out)?;
+            self.recalibration_texture_bytes += n;
+            if recovery {
+                self.recovery_texture_bytes += n;
+                self.last_recovery = Some(self.frames);
+            }
             self.recalibration_textures += 1;
             self.estimator = estimator(
                 self.config.estimator,
@@ -400,6 +487,10 @@ impl Stream {
             max_window_bits: report.max_window_bits,
             window_limit_bits: report.window_limit_bits,
             window_violations: report.window_violations,
+            max_window_10s_bits: self.all_bytes.max,
+            window_10s_limit_bits: self.all_bytes.limit,
+            window_10s_violations: self.all_bytes.violations,
+            recovery_texture_bytes: self.recovery_texture_bytes,
             tracking_loss_frames: self.lost_frames,
             recalibrations: self.recalibrations,
             recalibration_textures: self.recalibration_textures,
@@ -414,5 +505,24 @@ impl Stream {
             max_packet_bytes: self.config.max_packet_bytes as u64,
             encode_fps: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::WindowMeter;
+
+    #[test]
+    fn window_meter_finds_the_largest_window() {
+        let mut m = WindowMeter::new(3, 25.0);
+        for (slot, bits) in [(0, 10), (0, 5), (1, 0), (2, 10), (3, 1), (5, 20), (6, 1)] {
+            m.add(slot, bits);
+        }
+        // Slots 0..=2 hold 25; 3..=5 hold 21; 4..=6 hold 21.
+        assert_eq!(m.max, 25);
+        assert_eq!(m.violations, 0);
+        m.add(7, 10);
+        assert_eq!(m.max, 31, "slots 5..=7");
+        assert_eq!(m.violations, 1);
     }
 }
