@@ -4,6 +4,27 @@
 //! terminal the same way; that code lives here once.
 
 use std::fs::File;
+
+/// The options `encode` and `decode` share (flattened into each one's arguments).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// The Candide model file (.wfm) instead of the embedded Candide-3.1.6: encoder and
+    /// decoder need the same one.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+    /// Writes the figures as JSON to FILE (/dev/stderr works: a log it is redirected to
+    /// is not truncated).
+    #[arg(long, value_name = "FILE")]
+    pub stats: Option<PathBuf>,
+    /// Writes the parameters of every frame as CSV: frame, 3 rotations (rad), 3
+    /// translations (pel), the AUs; `encode` the values sent (before quantisation),
+    /// `decode` the values shown, in the same columns.
+    #[arg(long, value_name = "FILE.csv")]
+    pub parameters: Option<PathBuf>,
+    /// No summary on stderr (errors, warnings and damage reports still).
+    #[arg(short, long)]
+    pub quiet: bool,
+}
 use std::io::{self, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 

@@ -2,7 +2,7 @@
 //! (unknown formats, truncation at many offsets, bit flips, another model): always a
 //! clean error or concealment, never a panic.
 
-use facecodec_tests::cli::stderr;
+use facecodec_tests::cli::{in_terminal, stderr};
 use facecodec_tests::fixture;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -195,13 +195,8 @@ fn truncation_at_many_offsets_is_an_error_or_a_shorter_video() {
 #[test]
 fn bit_flips_are_concealed_or_refused_never_a_panic() {
     let s = stream();
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut next = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        seed
-    };
+    let mut rng = candide::synthetic::SplitMix64::new(0x2545_f491_4f6c_dd1d);
+    let mut next = move || rng.next_u64();
     let mut concealed_runs = 0;
     for case in 0..40 {
         let mut b = s.clone();
@@ -446,14 +441,17 @@ fn a_wrong_reference_is_a_warning_never_a_shorter_video() {
     for (what, bytes, needle) in [
         (
             "another video",
-            grey,
+            Some(grey),
             "does not look like the encoded video",
         ),
-        ("shorter", short, "only 10 frames"),
-        ("other size", other_size, "352x288"),
+        ("shorter", Some(short), "only 10 frames"),
+        ("other size", Some(other_size), "352x288"),
+        ("missing", None, "cannot open"),
     ] {
-        let reference = d.join("reference.y4m");
-        std::fs::write(&reference, &bytes).unwrap();
+        let reference = d.join(format!("{}.y4m", what.replace(' ', "_")));
+        if let Some(bytes) = &bytes {
+            std::fs::write(&reference, bytes).unwrap();
+        }
         let stats = d.join("stats.json");
         let out = d.join("out.y4m");
         let o = run(
@@ -476,20 +474,6 @@ fn a_wrong_reference_is_a_warning_never_a_shorter_video() {
         let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
         assert!(s.get("face_psnr_db").is_none(), "{what}: figures left out");
     }
-    // A missing reference: the same.
-    let out = d.join("out.y4m");
-    let o = run(
-        &[
-            input.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-            "--reference",
-            "/nonexistent.y4m",
-        ],
-        &[],
-    );
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    assert!(stderr(&o).contains("cannot open"), "{}", stderr(&o));
     // A raw reference takes its size from its name (or the stream's), like encode.
     let raw = d.join("clip_qcif.yuv");
     let mut bytes = Vec::new();
@@ -521,39 +505,17 @@ fn a_wrong_reference_is_a_warning_never_a_shorter_video() {
 /// refuses to write video to the terminal.
 #[test]
 fn terminals_get_a_hint_and_no_binary() {
-    if !Path::new("/usr/bin/script").exists() {
-        eprintln!("skipped: no script(1) to make a terminal");
+    // stdin and stdout are the terminal; refused before reading.
+    let Some((code, text)) = in_terminal(&format!("{DECODE} < /dev/tty")) else {
         return;
-    }
-    // stdin and stdout are the terminal `script` makes; the input ends at once.
-    let o = Command::new("/usr/bin/script")
-        .args([
-            "-q",
-            "-e",
-            "-c",
-            &format!("{DECODE} < /dev/tty"),
-            "/dev/null",
-        ])
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout);
+    };
     assert!(text.contains("would go to the terminal"), "{text}");
-    assert_eq!(o.status.code(), Some(2), "{text}");
-    let o = Command::new("/usr/bin/script")
-        .args([
-            "-q",
-            "-e",
-            "-c",
-            &format!("timeout 5 {DECODE} -o /dev/null -q"),
-            "/dev/null",
-        ])
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        text.contains("reading a stream from the terminal"),
-        "{text}"
-    );
+    assert_eq!(code, Some(2), "{text}");
+    // stdin is the terminal: a hint, then it waits (ended by the timeout).
+    if let Some((_, text)) = in_terminal(&format!("timeout 5 {DECODE} -o /dev/null -q")) {
+        assert!(
+            text.contains("reading a stream from the terminal"),
+            "{text}"
+        );
+    }
 }

@@ -43,13 +43,8 @@ fn truncation_at_every_offset() {
 #[test]
 fn random_bit_flips() {
     let s = std::fs::read(fixture(CLIP_STREAM)).unwrap();
-    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-    let mut next = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        seed
-    };
+    let mut rng = candide::synthetic::SplitMix64::new(0x9e37_79b9_7f4a_7c15);
+    let mut next = move || rng.next_u64();
     let (_, texture_end) = packet_ends(&s);
     let mut reported = 0;
     for case in 0..600 {

@@ -240,12 +240,10 @@ impl Encoder {
         }
         let f = &self.config.format;
         if !f.fits(&frame) {
-            return Err(EncoderError::StreamFrameSize {
+            return Err(EncoderError::FrameSize {
                 index: self.inputs,
-                got_w: frame.width(),
-                got_h: frame.height(),
-                w: f.width,
-                h: f.height,
+                got: (frame.width(), frame.height()),
+                expected: (f.width, f.height),
             });
         }
         let input = self.inputs;

@@ -10,10 +10,11 @@ pub enum EncoderError {
     Model(#[from] candide::CandideError),
     #[error("the model has no animation unit {0}")]
     MissingUnit(&'static str),
-    #[error("frame is {}x{}, expected {}x{}", got.0, got.1, expected.0, expected.1)]
+    #[error("frame {index} is {}x{}, the stream is {}x{}", got.0, got.1, expected.0, expected.1)]
     FrameSize {
-        expected: (usize, usize),
+        index: u64,
         got: (usize, usize),
+        expected: (usize, usize),
     },
     #[error("{0}")]
     Io(#[from] io::Error),
@@ -41,14 +42,6 @@ pub enum EncoderError {
     // The encoder.
     #[error("stream: {0}")]
     Protocol(#[from] facecodec_protocol::ProtocolError),
-    #[error("frame {index} is {got_w}x{got_h}, the stream is {w}x{h}")]
-    StreamFrameSize {
-        index: u64,
-        got_w: usize,
-        got_h: usize,
-        w: usize,
-        h: usize,
-    },
     #[error(
         "bit rate {bps} bit/s cannot be met: the encoder holds rates from {min} to {max} bit/s \
          (designed for 300-2000)"

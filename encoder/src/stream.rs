@@ -310,12 +310,10 @@ impl Stream {
     fn check_size(&self, frame: &Frame) -> Result<(), EncoderError> {
         let (w, h) = (self.header.width as usize, self.header.height as usize);
         if frame.width() != w || frame.height() != h {
-            return Err(EncoderError::StreamFrameSize {
+            return Err(EncoderError::FrameSize {
                 index: self.frames,
-                got_w: frame.width(),
-                got_h: frame.height(),
-                w,
-                h,
+                got: (frame.width(), frame.height()),
+                expected: (w, h),
             });
         }
         Ok(())

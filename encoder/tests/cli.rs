@@ -1,6 +1,6 @@
 //! The `encode` command, run as a user would: its errors and its outputs.
 
-use facecodec_tests::cli::stderr;
+use facecodec_tests::cli::{in_terminal, stderr};
 use facecodec_tests::fixture;
 use std::path::PathBuf;
 use std::process::Output;
@@ -463,40 +463,19 @@ fn a_wrong_raw_size_is_hinted_at() {
 /// Terminals: a hint when stdin is one, and no stream written onto one.
 #[test]
 fn terminals_get_a_hint_and_no_binary() {
-    if !std::path::Path::new("/usr/bin/script").exists() {
-        eprintln!("skipped: no script(1) to make a terminal");
-        return;
-    }
     let clip = fixture("carphone_clip_qcif.y4m");
     // stdout is the terminal: refused before any work.
-    let o = std::process::Command::new("/usr/bin/script")
-        .args([
-            "-q",
-            "-e",
-            "-c",
-            &format!("{ENCODE} {} --bitrate 600", clip.display()),
-            "/dev/null",
-        ])
-        .stdin(std::process::Stdio::null())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout);
+    let Some((code, text)) = in_terminal(&format!("{ENCODE} {} --bitrate 600", clip.display()))
+    else {
+        return;
+    };
     assert!(text.contains("would go to the terminal"), "{text}");
     assert!(!text.contains("FCDC"), "no stream bytes on the terminal");
-    assert_eq!(o.status.code(), Some(2), "{text}");
+    assert_eq!(code, Some(2), "{text}");
     // stdin is the terminal: a hint, then it waits (ended by the timeout).
-    let o = std::process::Command::new("/usr/bin/script")
-        .args([
-            "-q",
-            "-c",
-            &format!("timeout 5 {ENCODE} -o /dev/null"),
-            "/dev/null",
-        ])
-        .stdin(std::process::Stdio::null())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("reading video from the terminal"), "{text}");
+    if let Some((_, text)) = in_terminal(&format!("timeout 5 {ENCODE} -o /dev/null")) {
+        assert!(text.contains("reading video from the terminal"), "{text}");
+    }
 }
 
 /// `--stats /dev/stderr` with stderr redirected to a file: the summary and the JSON

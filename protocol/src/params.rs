@@ -419,6 +419,14 @@ impl Default for PacketConfig {
 }
 
 impl PacketConfig {
+    /// `frames_per_packet` frames a packet, no size limit.
+    pub fn frames(frames_per_packet: u32) -> PacketConfig {
+        PacketConfig {
+            frames_per_packet,
+            max_packet_bytes: None,
+        }
+    }
+
     /// A packet every second below 500 bit/s, every ½ s up to 1200 bit/s, else every ¼ s
     /// (overhead ≈ 56 bits per packet, i.e. ≤ 20 % of the budget at 300 bit/s).
     pub fn for_rate(target_bps: f64, fps: f64) -> PacketConfig {

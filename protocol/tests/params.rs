@@ -35,14 +35,7 @@ fn decoder_matches_encoder_reconstruction_exactly() {
     let model = Model::candide3();
     let h = header(&model);
     let traj = jerky(200, 30.0, 8, 1);
-    let mut enc = ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 12,
-            max_packet_bytes: None,
-        },
-    )
-    .unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(12)).unwrap();
     for (n, x) in traj.iter().enumerate() {
         let c = match n % 7 {
             0 if n % 70 == 0 => FrameControl::refresh(8),
@@ -129,14 +122,7 @@ fn closed_loop_error_is_bounded_by_half_a_step() {
     let h = header(&model);
     let traj = smooth(300, 30.0, 8, 2);
     for q in [0u8, 8, 20] {
-        let mut enc = ParameterEncoder::new(
-            &h,
-            PacketConfig {
-                frames_per_packet: 15,
-                max_packet_bytes: None,
-            },
-        )
-        .unwrap();
+        let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(15)).unwrap();
         for x in &traj {
             enc.push(x, FrameControl::code(q)).unwrap();
         }
@@ -157,14 +143,7 @@ fn skipped_frames_are_interpolated_linearly() {
     let model = Model::candide3();
     let mut h = header(&model);
     h.base = vec![0.0; 14];
-    let mut enc = ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 30,
-            max_packet_bytes: None,
-        },
-    )
-    .unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(30)).unwrap();
     // A ramp: coded at 0 and 4, skipped in between.
     for n in 0..5 {
         let x = vec![n as f32 * 0.01; 14];
@@ -199,14 +178,7 @@ fn lost_packet_is_concealed_and_refresh_recovers() {
     let model = Model::candide3();
     let h = header(&model);
     let traj = smooth(120, 30.0, 8, 4);
-    let mut enc = ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 10,
-            max_packet_bytes: None,
-        },
-    )
-    .unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(10)).unwrap();
     for (n, x) in traj.iter().enumerate() {
         let c = if n == 60 {
             FrameControl::refresh(6)
@@ -265,14 +237,7 @@ fn corrupt_payload_with_valid_crc_is_concealed_not_fatal() {
     let model = Model::candide3();
     let h = header(&model);
     let traj = smooth(40, 30.0, 8, 5);
-    let mut enc = ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 10,
-            max_packet_bytes: None,
-        },
-    )
-    .unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(10)).unwrap();
     for x in &traj {
         enc.push(x, FrameControl::code(4)).unwrap();
     }
@@ -295,14 +260,7 @@ fn recalibration_restarts_prediction_from_the_new_state() {
     let model = Model::candide3();
     let h = header(&model);
     let traj = smooth(60, 30.0, 8, 6);
-    let mut enc = ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 8,
-            max_packet_bytes: None,
-        },
-    )
-    .unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(8)).unwrap();
     for (n, x) in traj.iter().enumerate() {
         if n == 30 {
             enc.recalibrate(1.2, &[0.1; 14], x, true).unwrap();
@@ -341,26 +299,12 @@ fn recalibration_restarts_prediction_from_the_new_state() {
 fn bad_inputs_are_errors() {
     let model = Model::candide3();
     let h = header(&model);
-    let mut enc = ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 8,
-            max_packet_bytes: None,
-        },
-    )
-    .unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(8)).unwrap();
     assert!(enc.push(&[0.0; 3], FrameControl::code(0)).is_err());
     let mut x = vec![0.0; 14];
     x[3] = f32::NAN;
     assert!(enc.push(&x, FrameControl::code(0)).is_err());
-    assert!(ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 0,
-            max_packet_bytes: None,
-        }
-    )
-    .is_err());
+    assert!(ParameterEncoder::new(&h, PacketConfig::frames(0)).is_err());
     enc.finish().unwrap();
     assert!(enc.push(&[0.0; 14], FrameControl::code(0)).is_err());
 }
@@ -382,7 +326,7 @@ proptest! {
         let model = Model::candide3();
         let mut h = header(&model);
         h.quant.predictor_alpha8 = alpha;
-        let mut enc = ParameterEncoder::new(&h, PacketConfig { frames_per_packet: fpp, max_packet_bytes: None }).unwrap();
+        let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(fpp)).unwrap();
         for (x, q, kind) in &frames {
             let c = match kind {
                 0..=2 => FrameControl::skip(),

@@ -25,14 +25,7 @@ fn sample_packets(model: &Model) -> Vec<Packet> {
         frame_index: 0,
         data: encode_texture(&frame, 50).unwrap(),
     }));
-    let mut enc = ParameterEncoder::new(
-        &h,
-        PacketConfig {
-            frames_per_packet: 10,
-            max_packet_bytes: None,
-        },
-    )
-    .unwrap();
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(10)).unwrap();
     let traj = smooth(60, 30.0, 8, 3);
     for (n, x) in traj.iter().enumerate() {
         let control = match n {

@@ -40,3 +40,23 @@ pub fn run(program: &str, args: &[&str], stdin: &[u8]) -> Output {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// Runs `command` (a shell command line) with stdin, stdout and stderr on a terminal,
+/// made by script(1); returns its exit status and what it printed. None when there is
+/// no script(1) here.
+pub fn in_terminal(command: &str) -> Option<(Option<i32>, String)> {
+    let script = std::path::Path::new("/usr/bin/script");
+    if !script.exists() {
+        eprintln!("skipped: no script(1) to make a terminal");
+        return None;
+    }
+    let o = Command::new(script)
+        .args(["-q", "-e", "-c", command, "/dev/null"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap_or_else(|e| panic!("script: {e}"));
+    Some((
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+    ))
+}

@@ -78,28 +78,30 @@ pub struct Decoded {
 
 /// Bytes through the library decoder, fed in chunks of `chunk` bytes.
 pub fn decode_bytes(bytes: &[u8], chunk: usize) -> Decoded {
-    let mut decoder = Decoder::new(Model::candide3());
-    let mut d = Decoded::default();
-    for c in bytes.chunks(chunk.max(1)) {
-        decoder.send_bytes(c);
-        if let Err(e) = pump(&mut decoder, &mut d) {
-            d.fatal = Some(e);
-            return d;
-        }
-    }
-    decoder.end_of_input();
-    if let Err(e) = pump(&mut decoder, &mut d) {
-        d.fatal = Some(e);
-    }
-    d
+    decode(
+        Decoder::new(Model::candide3()),
+        bytes.chunks(chunk.max(1)),
+        Decoder::send_bytes,
+    )
 }
 
 /// Whole packets (datagrams) through the library decoder in packet mode.
 pub fn decode_packets<'a>(packets: impl IntoIterator<Item = &'a [u8]>) -> Decoded {
-    let mut decoder = Decoder::for_packets(Model::candide3());
+    decode(
+        Decoder::for_packets(Model::candide3()),
+        packets,
+        Decoder::send_packet,
+    )
+}
+
+fn decode<'a>(
+    mut decoder: Decoder,
+    inputs: impl IntoIterator<Item = &'a [u8]>,
+    send: fn(&mut Decoder, &[u8]),
+) -> Decoded {
     let mut d = Decoded::default();
-    for p in packets {
-        decoder.send_packet(p);
+    for input in inputs {
+        send(&mut decoder, input);
         if let Err(e) = pump(&mut decoder, &mut d) {
             d.fatal = Some(e);
             return d;

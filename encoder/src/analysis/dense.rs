@@ -860,7 +860,7 @@ fn robust_sigma(abs_residuals: &mut [f32]) -> f32 {
 
 impl MotionEstimator for DenseEstimator {
     fn analyse(&mut self, frame: &Frame) -> Result<FrameAnalysis, EncoderError> {
-        check_frame_size(&self.setup.reference, frame)?;
+        check_frame_size(self.frame_index, &self.setup.reference, frame)?;
         // The render-and-compare levels read the frame's values only.
         let pyramid = Pyramid::with_gradients_from(
             &frame.y,

@@ -181,13 +181,19 @@ pub(crate) fn conclude_frame(
 
 /// Every analysed frame must have the reference's size.
 pub(crate) fn check_frame_size(
+    index: u64,
     reference: &Frame,
     frame: &Frame,
 ) -> Result<(), crate::EncoderError> {
-    if frame.width() != reference.width() || frame.height() != reference.height() {
+    let (got, expected) = (
+        (frame.width(), frame.height()),
+        (reference.width(), reference.height()),
+    );
+    if got != expected {
         return Err(crate::EncoderError::FrameSize {
-            expected: (reference.width(), reference.height()),
-            got: (frame.width(), frame.height()),
+            index,
+            got,
+            expected,
         });
     }
     Ok(())

@@ -220,7 +220,7 @@ impl PaperEstimator {
 
 impl MotionEstimator for PaperEstimator {
     fn analyse(&mut self, frame: &Frame) -> Result<FrameAnalysis, EncoderError> {
-        check_frame_size(&self.setup.reference, frame)?;
+        check_frame_size(self.frame_index, &self.setup.reference, frame)?;
         let image = GradientImage::from_plane(&frame.y);
         let index = self.frame_index;
         self.frame_index += 1;

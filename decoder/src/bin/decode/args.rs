@@ -52,21 +52,10 @@ pub struct Args {
     /// Writes every frame as DIR/frameNNNN.png.
     #[arg(long, value_name = "DIR")]
     pub png: Option<PathBuf>,
-    /// The Candide model file (.wfm) the encoder used (default: the embedded Candide-3).
-    #[arg(long, value_name = "FILE")]
-    pub model: Option<PathBuf>,
     /// The original video (.y4m, or raw .yuv sized by its name or the stream), for PSNR
     /// in the summary and --stats.
     #[arg(long, value_name = "ORIGINAL")]
     pub reference: Option<PathBuf>,
-    /// Writes the decoder's figures as JSON to FILE.
-    #[arg(long, value_name = "FILE")]
-    pub stats: Option<PathBuf>,
-    /// Writes the decoded parameters of every output frame as CSV (the columns of
-    /// `encode --parameters`: frame, 3 rotations in rad, 3 translations in pel, AUs).
-    #[arg(long, value_name = "FILE.csv")]
-    pub parameters: Option<PathBuf>,
-    /// No summary on stderr (damage reports and errors still).
-    #[arg(short, long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub common: facecodec_cli::CommonArgs,
 }

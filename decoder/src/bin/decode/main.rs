@@ -89,7 +89,7 @@ impl Sinks {
 
 /// Ok(true): a clean stream decoded; Ok(false): damaged, the output kept.
 fn run(args: &Args) -> Result<bool, Failure> {
-    let model = load_model(args.model.as_deref())?;
+    let model = load_model(args.common.model.as_deref())?;
     let mut input: Box<dyn Read> = match &args.input {
         Some(p) if p.as_os_str() != "-" => Box::new(
             std::fs::File::open(p).map_err(|e| format!("cannot open {}: {e}", p.display()))?,
@@ -111,7 +111,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
         values: Vec::new(),
     };
     let mut decoder = Decoder::new(model);
-    let progress = std::io::stderr().is_terminal() && !args.quiet;
+    let progress = std::io::stderr().is_terminal() && !args.common.quiet;
     let start = Instant::now();
     let mut buf = vec![0u8; 1 << 14];
     let mut stream_bytes = 0u64;
@@ -171,7 +171,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
         face_psnr_db: quality.as_ref().and_then(|q| q.face_psnr_db),
         quality,
     };
-    if let Some(p) = &args.parameters {
+    if let Some(p) = &args.common.parameters {
         let mut csv = facecodec_protocol::parameters_csv_header(&header.aus);
         for (index, values) in sinks.values.iter().enumerate() {
             csv.push_str(&facecodec_protocol::parameters_csv_row(
@@ -181,10 +181,10 @@ fn run(args: &Args) -> Result<bool, Failure> {
         }
         std::fs::write(p, csv).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
     }
-    if !args.quiet {
+    if !args.common.quiet {
         eprintln!("decode: {}", summary_line(&stats, &summary));
     }
-    if let Some(p) = &args.stats {
+    if let Some(p) = &args.common.stats {
         write_json(p, &stats)?;
     }
     Ok(!summary.damaged())

@@ -79,10 +79,6 @@ pub struct Args {
     /// Frame rate of raw input: 30, 29.97, 30000/1001 (y4m carries its own).
     #[arg(long, default_value = "30", value_name = "F")]
     pub fps: String,
-    /// A Candide model file (.wfm) instead of the embedded Candide-3.1.6; the decoder
-    /// needs the same file.
-    #[arg(long, value_name = "FILE")]
-    pub model: Option<PathBuf>,
     /// Calibration JSON (from --write-calibration) instead of fitting the first frame.
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<PathBuf>,
@@ -96,15 +92,6 @@ pub struct Args {
     /// fits 3 KB at QCIF, scaled with the frame area, at most 8 KB).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=100), value_name = "Q")]
     pub texture_quality: Option<u8>,
-    /// Writes the encoder's figures as JSON to FILE.
-    #[arg(long, value_name = "FILE")]
-    pub stats: Option<PathBuf>,
-    /// Writes the analysed parameters of every frame (before quantisation) as CSV:
-    /// frame, 3 rotations (rad), 3 translations (pel), the AUs; `decode --parameters`
-    /// writes the decoded ones in the same columns.
-    #[arg(long, value_name = "FILE.csv")]
-    pub parameters: Option<PathBuf>,
-    /// No summary on stderr (errors and warnings still).
-    #[arg(short, long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub common: facecodec_cli::CommonArgs,
 }

@@ -37,7 +37,7 @@ fn main() {
 }
 
 fn run(args: &Args) -> Result<(), Failure> {
-    let model = load_model(args.model.as_deref())?;
+    let model = load_model(args.common.model.as_deref())?;
     let raw = RawOptions {
         size: args
             .size
@@ -58,13 +58,13 @@ fn run(args: &Args) -> Result<(), Failure> {
     config.bitrate_bps = args.bitrate;
     config.texture_quality = args.texture_quality;
     config.frame_count = source.frame_count();
-    config.frame_reports = args.parameters.is_some() || args.overlay.is_some();
+    config.frame_reports = args.common.parameters.is_some() || args.overlay.is_some();
     if let Some(p) = &args.calibration {
         let c = Calibration::read(p, &model)
             .map_err(|e| format!("calibration {}: {e}", p.display()))?;
         config.calibration = Some(c);
     }
-    let mut csv = match &args.parameters {
+    let mut csv = match &args.common.parameters {
         Some(p) => {
             let mut w = std::io::BufWriter::new(
                 std::fs::File::create(p)
@@ -79,7 +79,7 @@ fn run(args: &Args) -> Result<(), Failure> {
         EncoderError::Bitrate { .. } | EncoderError::Settings(_) => usage(e),
         e => Failure::from(e),
     })?;
-    let progress = std::io::stderr().is_terminal() && !args.quiet;
+    let progress = std::io::stderr().is_terminal() && !args.common.quiet;
     let start = Instant::now();
     let mut wrote_signature = false;
     let mut bits = 0u64;
@@ -145,14 +145,14 @@ fn run(args: &Args) -> Result<(), Failure> {
     if progress {
         eprint!("\r");
     }
-    if !args.quiet {
+    if !args.common.quiet {
         eprintln!("encode: {}", summary(&stats));
     }
     if let (Some(p), Some(c)) = (&args.write_calibration, encoder.initial_calibration()) {
         c.write(p)
             .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
     }
-    if let Some(p) = &args.stats {
+    if let Some(p) = &args.common.stats {
         write_json(p, &stats)?;
     }
     Ok(())
