@@ -57,6 +57,45 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Stri
     result.map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
+/// Why a program stops: a sentence for stderr and an exit status (1: an input or an
+/// output failed, 2: bad options).
+#[derive(Debug)]
+pub struct Failure {
+    pub code: i32,
+    pub message: String,
+}
+
+impl<E: std::fmt::Display> From<E> for Failure {
+    fn from(e: E) -> Failure {
+        Failure {
+            code: 1,
+            message: e.to_string(),
+        }
+    }
+}
+
+/// A bad option: exit status 2.
+pub fn usage(e: impl std::fmt::Display) -> Failure {
+    Failure {
+        code: 2,
+        message: e.to_string(),
+    }
+}
+
+/// Runs a program's body and exits: status 0, or the failure's status with its
+/// sentence on stderr, prefixed with the program's name. `Ok(false)`: exit 1 without a
+/// message (the body already reported, e.g. a damaged input decoded as far as it went).
+pub fn exit_with(program: &str, result: Result<bool, Failure>) -> ! {
+    let code = match result {
+        Ok(clean) => i32::from(!clean),
+        Err(f) => {
+            eprintln!("{program}: {}", f.message);
+            f.code
+        }
+    };
+    std::process::exit(code)
+}
+
 /// When a program that reads its input from stdin is started in a terminal with
 /// nothing piped in, it would wait silently: say what it waits for.
 pub fn hint_if_stdin_is_a_terminal(program: &str, what: &str) {
@@ -101,15 +140,6 @@ impl Output {
         })
     }
 
-    /// Whether anything was written to a file (or the output is stdout).
-    pub fn is_open(&self) -> bool {
-        !matches!(self.target, Target::Pending)
-    }
-
-    pub fn path(&self) -> Option<&Path> {
-        self.path.as_deref()
-    }
-
     fn open(&mut self) -> io::Result<&mut dyn Write> {
         if let (Target::Pending, Some(p)) = (&self.target, &self.path) {
             let file = File::create(p).map_err(|e| {
@@ -151,7 +181,6 @@ mod tests {
         let _ = std::fs::remove_file(&p);
         let mut o = Output::new(Some(&p), true, "stream").unwrap();
         assert!(!p.exists());
-        assert!(!o.is_open());
         o.write_all(b"abc").unwrap();
         o.flush().unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"abc");

@@ -2,7 +2,7 @@
 
 use candide::{Frame, Model};
 use facecodec_protocol::{
-    decode_packet, DecoderEvent, FrameOrigin, Header, Limits, ProtocolError, StreamDecoder,
+    decode_packet_with, DecoderEvent, FrameOrigin, Header, Limits, ProtocolError, StreamDecoder,
     StreamEvent, StreamReader,
 };
 use facecodec_synthesis::{SynthesisError, Synthesizer};
@@ -31,6 +31,9 @@ pub enum DecodeError {
          frame (it is cut or damaged before its texture)"
     )]
     NothingToShow,
+    /// Decoding stopped earlier for this reason (what `receive` returned then).
+    #[error("{0}")]
+    Stopped(String),
 }
 
 pub type Result<T, E = DecodeError> = std::result::Result<T, E>;
@@ -170,6 +173,16 @@ impl Default for DecoderConfig {
     }
 }
 
+/// What the decoder is given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputKind {
+    /// A file or pipe stream: the signature, then packets, in chunks of any size
+    /// ([`Decoder::send_bytes`]).
+    Stream,
+    /// Whole packets one by one, no signature: datagrams ([`Decoder::send_packet`]).
+    Packets,
+}
+
 /// What a decode did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct DecodeSummary {
@@ -196,11 +209,12 @@ impl DecodeSummary {
     }
 }
 
-/// Frames still to repeat: indices `next..end`.
+/// Frames still to repeat: indices `next..end`; output resumes at `resume`.
 #[derive(Debug, Clone)]
 struct Fill {
     next: u64,
     end: u64,
+    resume: u64,
     frame: DecodedFrame,
 }
 
@@ -209,8 +223,10 @@ pub struct Decoder {
     model: Model,
     config: DecoderConfig,
     stream: StreamDecoder,
-    /// Datagram mode: whole packets, no signature.
-    packets: bool,
+    input: InputKind,
+    /// Datagrams not yet parsed: they are taken one at a time as outputs are pulled,
+    /// so that a packet is checked against the header's limits before it is decoded.
+    datagrams: VecDeque<Vec<u8>>,
     header: Option<Header>,
     synth: Option<Synthesizer>,
     next_index: u64,
@@ -222,36 +238,39 @@ pub struct Decoder {
     after_fill: Option<(u64, Vec<f32>, FrameOrigin)>,
     input_ended: bool,
     finalised: bool,
-    failed: bool,
+    /// Why decoding stopped, once it did.
+    failed: Option<String>,
     summary: DecodeSummary,
 }
 
 impl Decoder {
     /// A decoder for a file or pipe stream (starting with the signature).
     pub fn new(model: Model) -> Decoder {
-        Decoder::with_config(model, DecoderConfig::default(), false)
+        Decoder::with_config(model, DecoderConfig::default(), InputKind::Stream)
     }
 
     /// A decoder for whole packets arriving one by one ([`Decoder::send_packet`]):
     /// datagrams, which carry no signature.
     pub fn for_packets(model: Model) -> Decoder {
-        Decoder::with_config(model, DecoderConfig::default(), true)
+        Decoder::with_config(model, DecoderConfig::default(), InputKind::Packets)
     }
 
-    /// With limits; `packets`: datagram mode (no signature).
-    pub fn with_config(model: Model, config: DecoderConfig, packets: bool) -> Decoder {
-        let reader = if packets {
-            let mut r = StreamReader::without_signature();
-            r.set_limits(config.limits);
-            r
-        } else {
-            StreamReader::with_limits(config.limits)
+    /// With limits, for either kind of input.
+    pub fn with_config(model: Model, config: DecoderConfig, input: InputKind) -> Decoder {
+        let reader = match input {
+            InputKind::Packets => {
+                let mut r = StreamReader::without_signature();
+                r.set_limits(config.limits);
+                r
+            }
+            InputKind::Stream => StreamReader::with_limits(config.limits),
         };
         Decoder {
             stream: StreamDecoder::with_reader(&model, reader),
             model,
             config,
-            packets,
+            input,
+            datagrams: VecDeque::new(),
             header: None,
             synth: None,
             next_index: 0,
@@ -262,7 +281,7 @@ impl Decoder {
             after_fill: None,
             input_ended: false,
             finalised: false,
-            failed: false,
+            failed: None,
             summary: DecodeSummary::default(),
         }
     }
@@ -275,42 +294,29 @@ impl Decoder {
         self.header.as_ref()
     }
 
-    /// Frames output so far.
-    pub fn frames_out(&self) -> u64 {
-        self.summary.frames
-    }
-
     /// The figures so far.
     pub fn summary(&self) -> &DecodeSummary {
         &self.summary
     }
 
-    /// Stream bytes, in any chunks.
+    /// Stream bytes, in any chunks. Pull the outputs with [`Decoder::receive`] after
+    /// each call: the input is held until it is decoded. Ignored once decoding stopped.
     pub fn send_bytes(&mut self, bytes: &[u8]) {
-        self.stream.push_bytes(bytes);
-    }
-
-    /// One whole packet (a datagram). A packet that does not parse is damage.
-    pub fn send_packet(&mut self, packet: &[u8]) {
-        if !self.packets {
-            // In a byte stream a packet is just bytes.
-            self.stream.push_bytes(packet);
+        if self.failed.is_some() {
             return;
         }
-        match decode_packet(packet) {
-            Ok(p) => {
-                if let Err(e) = self.stream.push_packet(p) {
-                    self.pending
-                        .push_back(Output::Notice(Notice::Damaged(e.to_string())));
-                    self.summary.damage_reports += 1;
-                }
-            }
-            Err(e) => {
-                self.summary.damage_reports += 1;
-                self.pending
-                    .push_back(Output::Notice(Notice::Damaged(format!("datagram: {e}"))));
-            }
+        match self.input {
+            InputKind::Stream => self.stream.push_bytes(bytes),
+            // In packet mode, bytes are one packet.
+            InputKind::Packets => self.datagrams.push_back(bytes.to_vec()),
         }
+    }
+
+    /// One whole packet (a datagram; in stream mode, just bytes). A datagram that does
+    /// not parse is damage. As with [`Decoder::send_bytes`], pull the outputs after
+    /// each call.
+    pub fn send_packet(&mut self, packet: &[u8]) {
+        self.send_bytes(packet);
     }
 
     /// No more input will come: the rest is decoded, missing frames up to the header's
@@ -331,53 +337,74 @@ impl Decoder {
                 return Ok(Some(Output::Frame(f)));
             }
             if let Some((index, values, origin)) = self.after_fill.take() {
-                self.frame(index, values, origin)?;
+                self.frame(index, values, origin);
                 continue;
             }
-            if self.failed {
+            if self.failed.is_some() {
                 return Ok(None);
             }
-            let event = match self.stream.poll() {
-                Ok(Some(e)) => e,
-                Ok(None) => {
-                    if self.input_ended && !self.finalised {
-                        self.finalised = true;
-                        self.finalise();
-                        continue;
-                    }
-                    return Ok(None);
-                }
+            match self.step() {
+                Ok(true) => {}
+                Ok(false) => return Ok(None),
                 Err(e) => {
-                    self.failed = true;
-                    return Err(e.into());
+                    self.failed = Some(e.to_string());
+                    return Err(e);
                 }
-            };
-            if let Err(e) = self.event(event) {
-                self.failed = true;
-                return Err(e);
             }
         }
+    }
+
+    /// Decodes the next event; false when the input so far is used up.
+    fn step(&mut self) -> Result<bool> {
+        if let Some(event) = self.stream.poll()? {
+            self.event(event)?;
+            return Ok(true);
+        }
+        if let Some(datagram) = self.datagrams.pop_front() {
+            match decode_packet_with(&datagram, &self.config.limits) {
+                Ok(p) => self.stream.push_packet(p)?,
+                Err(e) => self.notice(Notice::Damaged(format!("datagram: {e}"))),
+            }
+            return Ok(true);
+        }
+        if self.input_ended && !self.finalised {
+            self.finalised = true;
+            self.finalise();
+            return Ok(true);
+        }
+        Ok(false)
     }
 
     /// After the end of input and the last output: the summary, or why the stream
     /// gave nothing to show.
     pub fn outcome(&self) -> Result<DecodeSummary> {
-        if !self.summary.header {
+        if let Some(why) = &self.failed {
+            return Err(DecodeError::Stopped(why.clone()));
+        }
+        if !self.summary.header && self.input_ended {
             return Err(DecodeError::NoHeader);
         }
-        if self.summary.frames == 0 && self.input_ended {
+        if self.summary.frames == 0 && self.finalised && self.pending.is_empty() {
             return Err(DecodeError::NothingToShow);
         }
         Ok(self.summary.clone())
     }
 
     fn notice(&mut self, n: Notice) {
+        let s = &mut self.summary;
+        // Hostile gaps reach 2^40 frames an event: the counts saturate.
         match &n {
-            Notice::Concealed { count, .. } => self.summary.concealed_frames += count,
-            Notice::Repeated { count, .. } => self.summary.repeated_frames += count,
-            Notice::Dropped { count, .. } => self.summary.dropped_frames += count,
-            Notice::Damaged(_) => self.summary.damage_reports += 1,
-            Notice::Recalibrated { .. } => self.summary.recalibrations += 1,
+            Notice::Concealed { count, .. } => {
+                s.concealed_frames = s.concealed_frames.saturating_add(*count)
+            }
+            Notice::Repeated { count, .. } => {
+                s.repeated_frames = s.repeated_frames.saturating_add(*count)
+            }
+            Notice::Dropped { count, .. } => {
+                s.dropped_frames = s.dropped_frames.saturating_add(*count)
+            }
+            Notice::Damaged(_) => s.damage_reports = s.damage_reports.saturating_add(1),
+            Notice::Recalibrated { .. } => s.recalibrations = s.recalibrations.saturating_add(1),
             Notice::Truncated { .. } => self.summary.truncated = true,
             Notice::NoTexture { .. } => {}
         }
@@ -450,7 +477,7 @@ impl Decoder {
                     return Ok(()); // stale or duplicate
                 }
                 if index > self.next_index {
-                    self.fill_to(index);
+                    self.fill_to(index, true);
                     if self.fill.is_some() {
                         // The frame comes after the repeated ones.
                         self.after_fill = Some((index, values, origin));
@@ -460,7 +487,7 @@ impl Decoder {
                         return Ok(());
                     }
                 }
-                self.frame(index, values, origin)?;
+                self.frame(index, values, origin);
             }
             DecoderEvent::Concealed {
                 first,
@@ -489,36 +516,52 @@ impl Decoder {
                     ));
                 }
             }
-            DecoderEvent::Ended { frame_count } => self.fill_to(frame_count),
+            DecoderEvent::Ended { frame_count } => self.fill_to(frame_count, false),
         }
         Ok(())
     }
 
-    /// Renders and outputs frame `index` (the next one).
-    fn frame(&mut self, index: u64, values: Vec<f32>, origin: FrameOrigin) -> Result<()> {
+    /// Renders and outputs frame `index` (the next one). A state that cannot be drawn
+    /// is damage: the last frame stands in for it.
+    fn frame(&mut self, index: u64, values: Vec<f32>, origin: FrameOrigin) {
         if index < self.next_index {
-            return Ok(());
+            return;
         }
         let Some(synth) = &mut self.synth else {
-            return Err(DecodeError::NoHeader);
+            return; // the protocol delivers no frame before a header
         };
-        if !synth.has_texture() && !self.warned_no_texture {
+        let no_texture = !synth.has_texture();
+        let rendered = synth.render(&values);
+        if no_texture && !self.warned_no_texture {
             self.warned_no_texture = true;
             self.notice(Notice::NoTexture { frame: index });
         }
-        let Some(synth) = &mut self.synth else {
-            return Err(DecodeError::NoHeader);
-        };
-        let frame = synth.render(&values)?;
-        let f = DecodedFrame {
-            index,
-            frame,
-            values,
-            origin: Origin::Stream(origin),
+        let f = match rendered {
+            Ok(frame) => DecodedFrame {
+                index,
+                frame,
+                values,
+                origin: Origin::Stream(origin),
+            },
+            Err(e) => {
+                self.notice(Notice::Damaged(format!(
+                    "frame {index} cannot be drawn ({e}): the last frame stands in"
+                )));
+                let Some(mut last) = self.last.clone() else {
+                    self.notice(Notice::Dropped {
+                        first: index,
+                        count: 1,
+                    });
+                    self.next_index = index + 1;
+                    return;
+                };
+                last.index = index;
+                last.origin = Origin::Repeated;
+                last
+            }
         };
         self.emit(f.clone());
         self.pending.push_back(Output::Frame(f));
-        Ok(())
     }
 
     fn emit(&mut self, frame: DecodedFrame) {
@@ -528,70 +571,85 @@ impl Decoder {
     }
 
     /// Plans the repetition of the frames before `index` that were not output: the
-    /// last frame, or the texture at the base state when none came before.
-    fn fill_to(&mut self, index: u64) {
+    /// last frame, or, when none came before, the texture at the base state (a grey
+    /// stand-in when there is no texture but frames follow). A gap longer than
+    /// `max_fill` is not output, except one frame of the texture when nothing was shown
+    /// yet. `follow`: a decoded frame comes after the gap.
+    fn fill_to(&mut self, index: u64, follow: bool) {
         if index <= self.next_index {
             return;
         }
         let first = self.next_index;
         let count = index - first;
-        if count > self.config.max_fill {
-            self.notice(Notice::Dropped { first, count });
-            self.next_index = index;
-            return;
-        }
-        let (frame, texture) = match &self.last {
-            Some(last) => (last.clone(), false),
-            None => {
-                // Nothing decoded yet: show the reference texture, if there is one.
-                let Some(s) = self.synth.as_mut().filter(|s| s.has_texture()) else {
-                    self.notice(Notice::Dropped { first, count });
-                    self.next_index = index;
-                    return;
-                };
+        let source = match (&self.last, &mut self.synth) {
+            (Some(last), _) => Some((last.clone(), false)),
+            (None, Some(s)) if s.has_texture() || follow => {
+                let texture = s.has_texture();
                 let base = s.base().to_vec();
-                let Ok(picture) = s.render(&base) else {
-                    self.notice(Notice::Dropped { first, count });
-                    self.next_index = index;
-                    return;
-                };
-                (
-                    DecodedFrame {
+                s.render(&base).ok().map(|picture| {
+                    let frame = DecodedFrame {
                         index: first,
                         frame: picture,
                         values: base,
                         origin: Origin::Repeated,
-                    },
-                    true,
-                )
+                    };
+                    (frame, texture)
+                })
             }
+            _ => None,
         };
-        self.notice(Notice::Repeated {
-            first,
-            count,
-            texture,
-        });
+        let Some((frame, texture)) = source else {
+            // Nothing to show for these frames (and, at the end, nothing at all).
+            if follow {
+                self.notice(Notice::Dropped { first, count });
+            }
+            self.next_index = index;
+            return;
+        };
+        let shown = if count <= self.config.max_fill {
+            count
+        } else if self.last.is_none() {
+            1
+        } else {
+            0
+        };
+        if shown > 0 {
+            self.notice(Notice::Repeated {
+                first,
+                count: shown,
+                texture,
+            });
+        }
+        if shown < count {
+            self.notice(Notice::Dropped {
+                first: first + shown,
+                count: count - shown,
+            });
+        }
+        if shown == 0 {
+            self.next_index = index;
+            return;
+        }
         self.fill = Some(Fill {
             next: first,
-            end: index,
+            end: first + shown,
+            resume: index,
             frame,
         });
     }
 
     fn next_fill(&mut self) -> Option<DecodedFrame> {
         let fill = self.fill.as_mut()?;
-        if fill.next >= fill.end {
-            self.fill = None;
-            return None;
-        }
         let mut f = fill.frame.clone();
         f.index = fill.next;
         f.origin = Origin::Repeated;
         fill.next += 1;
-        if fill.next >= fill.end {
-            self.fill = None;
-        }
+        let done = (fill.next >= fill.end).then_some(fill.resume);
         self.emit(f.clone());
+        if let Some(resume) = done {
+            self.fill = None;
+            self.next_index = resume;
+        }
         Some(f)
     }
 
@@ -605,7 +663,7 @@ impl Decoder {
                 None if self.summary.frames == 0 => 1,
                 None => 0,
             };
-            self.fill_to(target);
+            self.fill_to(target, false);
         }
         // With nothing to show, the outcome's error says it all.
         if self.summary.truncated && something {

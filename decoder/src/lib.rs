@@ -33,12 +33,14 @@
 //! nothing to show (no texture and no frames) outputs nothing and ends in
 //! [`DecodeError::NothingToShow`].
 //!
-//! Memory is bounded whatever arrives: bytes are parsed one packet at a time as frames
-//! are pulled, and repeated frames are made one per [`Decoder::receive`].
+//! Memory is bounded whatever arrives, as long as the caller pulls the outputs after
+//! each send (what it sends is held until then): bytes and datagrams are parsed one
+//! packet at a time as outputs are pulled, and repeated frames are made one per
+//! [`Decoder::receive`].
 
 mod decoder;
 
 pub use decoder::{
-    parameter_checksum, DecodeError, DecodeSummary, DecodedFrame, Decoder, DecoderConfig, Notice,
-    Origin, Output, DEFAULT_MAX_FILL, DEFAULT_MAX_PIXELS,
+    parameter_checksum, DecodeError, DecodeSummary, DecodedFrame, Decoder, DecoderConfig,
+    InputKind, Notice, Origin, Output, DEFAULT_MAX_FILL, DEFAULT_MAX_PIXELS,
 };

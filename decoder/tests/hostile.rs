@@ -133,3 +133,99 @@ fn forged_but_well_formed_streams_render_without_panicking() {
         }
     }
 }
+
+/// Fills: a texture-only stream whose header claims more frames than the fill limit
+/// still shows the texture (once); lost first packets with no texture render grey
+/// stand-ins so the frames that follow keep their indices.
+#[test]
+fn fills_show_the_texture_once_and_keep_indices() {
+    use candide::Model;
+    use facecodec_decoder::{Decoder, DecoderConfig, InputKind, Output};
+    use facecodec_protocol::{Packet, StreamReader};
+    let s = std::fs::read(fixture(CLIP_STREAM)).unwrap();
+    let mut reader = StreamReader::new();
+    reader.feed(&s);
+    reader.finish();
+    let mut packets = Vec::new();
+    while let Ok(Some(p)) = reader.poll() {
+        packets.push(p);
+    }
+    let mut header = match &packets[0] {
+        Packet::Header(h) => (**h).clone(),
+        p => panic!("{p:?}"),
+    };
+    header.frame_count = Some(100_000);
+    let config = DecoderConfig {
+        max_fill: 50,
+        ..DecoderConfig::default()
+    };
+    let texture = packets[1].to_bytes().unwrap();
+    let mut d = Decoder::with_config(Model::candide3(), config, InputKind::Packets);
+    d.send_packet(&Packet::Header(Box::new(header)).to_bytes().unwrap());
+    d.send_packet(&texture);
+    d.end_of_input();
+    let mut frames = Vec::new();
+    let mut notices = Vec::new();
+    while let Some(o) = d.receive().unwrap() {
+        match o {
+            Output::Frame(f) => frames.push(f.index),
+            Output::Notice(n) => notices.push(n),
+            Output::Header(_) => {}
+        }
+    }
+    assert_eq!(frames, vec![0], "{notices:?}");
+    assert!(notices.contains(&Notice::Dropped {
+        first: 1,
+        count: 99_999
+    }));
+    assert!(d.outcome().is_ok());
+    // No texture, the first parameter packet lost: grey stand-ins, then the rest.
+    let kept: Vec<Vec<u8>> = packets
+        .iter()
+        .enumerate()
+        .filter(|(k, p)| *k != 1 && !(*k == 2 && matches!(p, Packet::Parameters(_))))
+        .map(|(_, p)| p.to_bytes().unwrap())
+        .collect();
+    let d = decode_packets(kept.iter().map(Vec::as_slice));
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.indices, (0..30).collect::<Vec<u64>>(), "{:?}", d.notices);
+    assert!(
+        d.notices.contains(&Notice::NoTexture { frame: 0 })
+            || d.notices
+                .iter()
+                .any(|n| matches!(n, Notice::NoTexture { .. }))
+    );
+}
+
+/// In datagram mode, a header for another model stops the decode with an error, as in
+/// a byte stream; packets sent after that are ignored.
+#[test]
+fn datagrams_of_another_model_are_refused() {
+    use candide::Model;
+    use facecodec_decoder::{DecodeError, Decoder};
+    let encoded = encode_clip(1000.0);
+    let wfm = String::from_utf8(candide::CANDIDE3_WFM.to_vec()).unwrap();
+    let other = wfm.replacen(
+        "0.000000    1.061000    -0.371000",
+        "0.000000    1.071000    -0.371000",
+        1,
+    );
+    let model = Model::from_wfm(other.as_bytes()).unwrap();
+    let mut d = Decoder::for_packets(model);
+    let mut error = None;
+    for p in &encoded.packets {
+        d.send_packet(&p.data);
+        match d.receive() {
+            Ok(_) => {}
+            Err(e) => {
+                error = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    let error = error.expect("a model mismatch is fatal");
+    assert!(error.contains("fingerprint"), "{error}");
+    d.send_packet(&encoded.packets[2].data);
+    assert!(matches!(d.receive(), Ok(None)));
+    assert!(matches!(d.outcome(), Err(DecodeError::Stopped(_))));
+}

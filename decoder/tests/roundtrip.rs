@@ -116,7 +116,7 @@ fn encode_with_recalibration(options: ReinitOptions) -> (Encoded, Vec<EncoderNot
             match o {
                 EncoderOutput::Packet(p) => packets.push(p),
                 EncoderOutput::Notice(n) => notices.push(n),
-                EncoderOutput::Frame(_) => {}
+                EncoderOutput::Report(_) => {}
             }
         }
     };

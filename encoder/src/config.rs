@@ -22,8 +22,10 @@ pub const DEFAULT_MAX_PACKET_BYTES: usize = 1100;
 pub struct EncoderConfig {
     /// The frames that will be sent (size, rate, pixel aspect, chroma siting).
     pub format: VideoFormat,
-    /// Target bit rate of everything after the start-up texture, bit/s
-    /// ([`MIN_BITRATE_BPS`]..=[`MAX_BITRATE_BPS`]; the design range is 300-2000).
+    /// Target bit rate, bit/s ([`MIN_BITRATE_BPS`]..=[`MAX_BITRATE_BPS`]; the design range
+    /// is 300-2000). SPEC §6.1 says what it bounds: the rate control holds the parameter
+    /// packets within it in every 2-s window; the 10-s windows of all bytes after the
+    /// start-up texture (recalibration textures too) are measured and reported.
     pub bitrate_bps: f64,
     /// JPEG quality of the reference texture, 1..=100; None: the highest quality whose
     /// texture fits [`texture_budget_bytes`].
@@ -34,14 +36,16 @@ pub struct EncoderConfig {
     /// Number of frames, if known in advance (goes into the header: a decoder that
     /// loses the last packets still outputs every frame).
     pub frame_count: Option<u64>,
-    /// Largest packet that may travel as a datagram (bytes, framing included): Refresh,
-    /// Parameters and End packets are never larger; packets that are (textures) are
-    /// marked reliable. At least [`MIN_PACKET_BYTES`].
+    /// Largest packet that may travel as a datagram (bytes, framing included): the
+    /// datagram packets (Refresh, Parameters, End) are never larger; a packet that is
+    /// (a texture, usually) is marked reliable. At least [`MIN_PACKET_BYTES`].
     pub max_packet_bytes: usize,
     /// A calibration made earlier (no face networks at start-up); None: the encoder
     /// waits for a face and fits the model to it.
     pub calibration: Option<Calibration>,
-    /// When a re-fit after tracking loss may keep the reference texture.
+    /// The re-initialisation policy: when a re-fit after tracking loss may keep the
+    /// reference texture, and how long after a calibration the next attempt may come
+    /// (one second by default; 0: every frame).
     pub reinit: ReinitOptions,
     /// Queue a [`crate::FrameReport`] per frame (analysed state, parameters sent).
     pub frame_reports: bool,
@@ -60,7 +64,11 @@ impl EncoderConfig {
             frame_count: None,
             max_packet_bytes: DEFAULT_MAX_PACKET_BYTES,
             calibration: None,
-            reinit: ReinitOptions::default(),
+            reinit: ReinitOptions {
+                // At most one re-fit a second: a face-mesh run is 10-30 ms.
+                min_gap_frames: format.fps_f64().ceil() as u64,
+                ..ReinitOptions::default()
+            },
             frame_reports: false,
         }
     }

@@ -20,7 +20,12 @@ use facecodec_protocol::Header;
 use std::collections::VecDeque;
 use std::time::Duration;
 
-/// What one analysed frame slot gave (queued when [`EncoderConfig::frame_reports`]).
+/// The longest run of slots a timed source may leave without frames before it counts
+/// as a jump of its clock (seconds).
+pub const MAX_MISSING_SECONDS: f64 = 10.0;
+
+/// What one analysed frame slot gave (queued when [`EncoderConfig::frame_reports`]):
+/// a report, not a picture.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameReport {
     /// The stream's frame slot.
@@ -54,11 +59,49 @@ pub enum Notice {
     EarlyFrame { input: u64 },
 }
 
+impl std::fmt::Display for Notice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Notice::WaitingForFace { input } => {
+                write!(f, "no face in frame {input}: waiting for one")
+            }
+            Notice::FaceFound { input, copies } => write!(
+                f,
+                "face found in frame {input}; frames 0..{} are sent as copies of it",
+                copies.saturating_sub(1)
+            ),
+            Notice::TrackingLost { frame, reason } => {
+                write!(f, "tracking lost at frame {frame}: {reason}")
+            }
+            Notice::Recovered { frame } => write!(f, "tracking recovered at frame {frame}"),
+            Notice::Recalibrated { frame, new_texture } => write!(
+                f,
+                "recalibrated at frame {frame}{}",
+                if *new_texture {
+                    " (new reference texture)"
+                } else {
+                    " (the reference texture stays)"
+                }
+            ),
+            Notice::MissingFrames { first, count } => write!(
+                f,
+                "{count} frame slots from {first} got no frame: sent as skipped"
+            ),
+            Notice::EarlyFrame { input } => {
+                write!(
+                    f,
+                    "input frame {input} came too early for its slot: not used"
+                )
+            }
+        }
+    }
+}
+
 /// What [`Encoder::receive`] yields, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub enum EncoderOutput {
     Packet(EncodedPacket),
-    Frame(Box<FrameReport>),
+    Report(Box<FrameReport>),
     Notice(Notice),
 }
 
@@ -91,11 +134,7 @@ impl Encoder {
         if let Some(c) = &config.calibration {
             c.check_model(&model)?;
         }
-        let mut reinit = config.reinit;
-        if reinit.min_gap_frames == 0 {
-            // At most one re-fit a second: a face-mesh run is 10-30 ms.
-            reinit.min_gap_frames = config.format.fps_f64().ceil() as u64;
-        }
+        let reinit = config.reinit;
         Ok(Encoder {
             model,
             calibrator: None,
@@ -248,34 +287,60 @@ impl Encoder {
         }
         let input = self.inputs;
         self.inputs += 1;
-        if self.stream.is_none() {
-            self.origin = time;
-            return self.start(frame, input);
-        }
-        if let (Some(t), Some(origin)) = (time, self.origin) {
-            let slot = (t.saturating_sub(origin).as_secs_f64() * self.config.format.fps_f64())
-                .round() as u64;
-            let next = self.stream.as_ref().map_or(0, Stream::frames);
+        let slot = time.map(|t| self.slot_of(t));
+        let Some(next) = self.stream.as_ref().map(Stream::frames) else {
+            return self.start(frame, input, slot);
+        };
+        if let Some(slot) = slot {
             if slot < next {
                 self.outputs
                     .push_back(EncoderOutput::Notice(Notice::EarlyFrame { input }));
                 return Ok(());
             }
             if slot > next {
-                if let Some(stream) = &mut self.stream {
-                    for _ in next..slot {
-                        stream.skip_slot(&mut self.packets)?;
-                    }
-                }
-                self.outputs
-                    .push_back(EncoderOutput::Notice(Notice::MissingFrames {
-                        first: next,
-                        count: slot - next,
-                    }));
-                self.move_packets();
+                self.skip_slots(next, slot)?;
             }
         }
         self.encode_slot(&frame, input)
+    }
+
+    /// The slot of a capture time: slot 0 is the first timed frame's time (or, when
+    /// timing starts after untimed frames, the time that puts this frame in the next
+    /// slot); slots are 1/fps long.
+    fn slot_of(&mut self, time: Duration) -> u64 {
+        let fps = self.config.format.fps_f64();
+        let next = self.stream.as_ref().map_or(self.waited, Stream::frames);
+        let origin = *self
+            .origin
+            .get_or_insert_with(|| time.saturating_sub(Duration::from_secs_f64(next as f64 / fps)));
+        (time.saturating_sub(origin).as_secs_f64() * fps).round() as u64
+    }
+
+    /// Slots `next..slot` got no frame: sent as skipped. A gap of more than
+    /// [`MAX_MISSING_SECONDS`] is a jump of the source's clock: only that much is
+    /// skipped, and later frames keep their spacing from this one.
+    fn skip_slots(&mut self, next: u64, slot: u64) -> Result<(), EncoderError> {
+        let fps = self.config.format.fps_f64();
+        let max_gap = (MAX_MISSING_SECONDS * fps).round() as u64;
+        let gap = slot - next;
+        let skipped = gap.min(max_gap);
+        if gap > skipped {
+            if let Some(origin) = &mut self.origin {
+                *origin += Duration::from_secs_f64((gap - skipped) as f64 / fps);
+            }
+        }
+        if let Some(stream) = &mut self.stream {
+            for _ in 0..skipped {
+                stream.skip_slot(&mut self.packets)?;
+            }
+        }
+        self.outputs
+            .push_back(EncoderOutput::Notice(Notice::MissingFrames {
+                first: next,
+                count: skipped,
+            }));
+        self.move_packets();
+        Ok(())
     }
 
     fn calibrator(&mut self) -> Result<&mut Box<dyn Calibrator>, EncoderError> {
@@ -290,8 +355,10 @@ impl Encoder {
             .ok_or_else(|| EncoderError::Settings("no calibrator".into()))
     }
 
-    /// Before the stream: a face is needed (or the given calibration is used).
-    fn start(&mut self, frame: Frame, input: u64) -> Result<(), EncoderError> {
+    /// Before the stream: a face is needed (or the given calibration is used). The
+    /// slots before the face's (the faceless frames', or before its timestamp) are
+    /// copies of it.
+    fn start(&mut self, frame: Frame, input: u64, slot: Option<u64>) -> Result<(), EncoderError> {
         let calibration: Calibration = match self.config.calibration.clone() {
             Some(c) => c,
             None => match self.calibrator()?.calibrate(&frame)? {
@@ -321,14 +388,12 @@ impl Encoder {
         stream.keep_reconstructed(self.keep_reconstructed);
         self.stream = Some(stream);
         self.move_packets();
-        if self.waited > 0 {
+        let copies = slot.unwrap_or(self.waited);
+        if copies > 0 {
             self.outputs
-                .push_back(EncoderOutput::Notice(Notice::FaceFound {
-                    input,
-                    copies: self.waited,
-                }));
+                .push_back(EncoderOutput::Notice(Notice::FaceFound { input, copies }));
         }
-        for _ in 0..=self.waited {
+        for _ in 0..=copies {
             self.encode_slot(&frame, input)?;
         }
         Ok(())
@@ -373,7 +438,7 @@ impl Encoder {
         self.move_packets();
         if self.config.frame_reports {
             self.outputs
-                .push_back(EncoderOutput::Frame(Box::new(FrameReport {
+                .push_back(EncoderOutput::Report(Box::new(FrameReport {
                     frame: index,
                     input,
                     analysis,

@@ -53,9 +53,6 @@ pub enum EncoderError {
     Finished,
     #[error("no frames in the input")]
     NoFrames,
-    #[error(
-        "no face found in any of the {frames} frames: the encoder needs a frontal face (or a \
-         calibration made earlier)"
-    )]
+    #[error("no face found in any of the {frames} frames: the encoder needs a frontal face")]
     NoFace { frames: u64 },
 }

@@ -295,7 +295,10 @@ impl Stream {
                 texture_within_budget(frame, budget.saturating_sub(TEXTURE_PACKET_OVERHEAD))?
             }
         };
-        self.texture_quality = q;
+        if self.texture_bytes == 0 {
+            // The start-up texture's (`texture_bytes` is its size).
+            self.texture_quality = q;
+        }
         self.emit_as(
             Packet::ReferenceTexture(ReferenceTexture {
                 codec: texture_codec::JPEG_PLANES,
@@ -307,25 +310,12 @@ impl Stream {
         )
     }
 
-    fn check_size(&self, frame: &Frame) -> Result<(), EncoderError> {
-        let (w, h) = (self.header.width as usize, self.header.height as usize);
-        if frame.width() != w || frame.height() != h {
-            return Err(EncoderError::FrameSize {
-                index: self.frames,
-                got: (frame.width(), frame.height()),
-                expected: (w, h),
-            });
-        }
-        Ok(())
-    }
-
     /// Analyses and codes the next frame slot.
     pub(crate) fn push(
         &mut self,
         frame: &Frame,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
-        self.check_size(frame)?;
         let analysis = self.estimator.analyse(frame)?;
         if analysis.event.is_some() {
             self.lost_frames += 1;
@@ -376,7 +366,6 @@ impl Stream {
         lost_frames: u64,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(), EncoderError> {
-        self.check_size(reference)?;
         if state.shape.len() != self.model.shape_units.len()
             || state.animation.len() != self.model.animation_units.len()
         {

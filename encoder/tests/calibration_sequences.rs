@@ -88,7 +88,8 @@ fn spliced_blank_frames_make_the_machine_wait_redetect_and_resume() {
     let mut events = Vec::new();
     for (k, f) in clip.iter().enumerate() {
         let frame = f.unwrap_or(&blank);
-        // Watch the face flag while calibrated, as the encoder does.
+        // Watch the face flag while calibrated (the encoder relies on analysis instead:
+        // a mesh run every frame would cost 10 ms).
         if !machine.needs_calibration() {
             let flag = cal.face_flag(frame).unwrap_or_else(|e| panic!("{e}"));
             if let Some(e) = machine.on_face_flag(k as u64, flag) {

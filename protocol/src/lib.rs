@@ -36,9 +36,9 @@ pub use bytes::{crc16, crc32};
 pub use csv::{parameters_csv_header, parameters_csv_row};
 pub use error::{ProtocolError, Result};
 pub use packet::{
-    decode_packet, kind, texture_codec, Header, Limits, Packet, Parameters, Recalibration,
-    ReferenceTexture, Refresh, MAGIC, MAX_DIMENSION, MAX_FRAMES_PER_PACKET, MAX_SHAPE_UNITS,
-    VERSION_MAJOR, VERSION_MINOR,
+    decode_packet, decode_packet_with, kind, texture_codec, Header, Limits, Packet, Parameters,
+    Recalibration, ReferenceTexture, Refresh, MAGIC, MAX_DIMENSION, MAX_FRAMES_PER_PACKET,
+    MAX_SHAPE_UNITS, VERSION_MAJOR, VERSION_MINOR,
 };
 pub use params::{
     DecoderEvent, FrameControl, FrameKind, FrameOrigin, PacketConfig, ParameterDecoder,

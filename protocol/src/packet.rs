@@ -710,7 +710,12 @@ pub(crate) fn frame_packet(buf: &[u8], limits: &Limits) -> Result<Framed> {
 
 /// Decodes exactly one packet (a datagram): trailing bytes are an error.
 pub fn decode_packet(bytes: &[u8]) -> Result<Packet> {
-    match frame_packet(bytes, &Limits::default())? {
+    decode_packet_with(bytes, &Limits::default())
+}
+
+/// [`decode_packet`] with other limits.
+pub fn decode_packet_with(bytes: &[u8], limits: &Limits) -> Result<Packet> {
+    match frame_packet(bytes, limits)? {
         Framed::Packet(p, used) if used == bytes.len() => Ok(p),
         Framed::Packet(_, used) => Err(ProtocolError::invalid(
             "datagram",

@@ -405,9 +405,10 @@ pub struct PacketConfig {
 }
 
 /// The smallest `max_packet_bytes` accepted: a Parameters packet holding one frame of
-/// 14 parameters at their largest levels, with every bin at the coder's least likely
-/// probability, stays under it (and a Refresh or an End is far smaller).
-pub const MIN_PACKET_BYTES: usize = 640;
+/// 17 parameters (6 + the 11 AUs a header may carry) at their largest levels, with
+/// every bin at the coder's least likely probability (≈ 320 bits a parameter), stays
+/// under it; a Refresh or an End is far smaller.
+pub const MIN_PACKET_BYTES: usize = 800;
 
 impl Default for PacketConfig {
     fn default() -> Self {

@@ -1,8 +1,8 @@
 //! # facecodec-synthesis: from parameters to pictures, the same on both ends
 //!
 //! The encoder and the decoder must agree on what a parameter vector means and on the
-//! picture it gives (closed-loop texture updates render on the encoder exactly what the
-//! decoder shows), so both use this crate:
+//! picture it gives (closed-loop texture updates will need the encoder to render exactly
+//! what the decoder shows), so both use this crate:
 //!
 //! - [`parameters`]: the parameter vector of SPEC §4.1 (θh θv θr th tv tr, then the AU
 //!   values in the order of the stream's AU set) to and from a [`candide::FaceState`].
@@ -25,10 +25,6 @@ pub enum SynthesisError {
         "{got} shape values, the model has {expected} shape units: the stream does not fit the model"
     )]
     Shape { got: usize, expected: usize },
-    #[error(
-        "the stream's frames are {width}x{height}, more than this decoder accepts ({limit} pels)"
-    )]
-    TooLarge { width: u32, height: u32, limit: u64 },
     #[error("texture is {got_width}x{got_height}, the stream is {width}x{height}")]
     TextureSize {
         got_width: usize,

@@ -23,6 +23,8 @@ pub struct Synthesizer {
     texture: Option<Frame>,
     /// The texture's vertex positions (the state it was taken at).
     source: Vec<DVec2>,
+    /// A flat grey stand-in for a texture that never came (not a texture).
+    grey: Option<Frame>,
     target: Vec<ImagePoint>,
 }
 
@@ -42,6 +44,7 @@ impl Synthesizer {
             base: Vec::new(),
             texture: None,
             source: Vec::new(),
+            grey: None,
             target: Vec::new(),
         };
         s.set_header(header)?;
@@ -62,6 +65,7 @@ impl Synthesizer {
             self.width = w;
             self.height = h;
             self.texture = None;
+            self.grey = None;
             self.source.clear();
         }
         self.camera = header.camera;
@@ -77,11 +81,13 @@ impl Synthesizer {
     }
 
     /// A new calibration (Recalibration packet): shape, scale and base state. The
-    /// texture keeps the vertex positions it was taken at.
+    /// texture keeps the vertex positions it was taken at. False (and nothing changes)
+    /// for values that do not fit the stream or are not finite.
     pub fn recalibrate(&mut self, model_scale: f64, shape: &[f32], base: &[f32]) -> bool {
         if shape.len() != self.model.shape_units.len()
             || !model_scale.is_finite()
             || base.len() != self.base.len()
+            || !shape.iter().chain(base).all(|v| v.is_finite())
         {
             return false;
         }
@@ -108,6 +114,7 @@ impl Synthesizer {
         &self.base
     }
 
+    /// Whether a reference texture was received (a grey stand-in is not one).
     pub fn has_texture(&self) -> bool {
         self.texture.is_some()
     }
@@ -155,14 +162,19 @@ impl Synthesizer {
     }
 
     /// The picture of a state (and, with `mask`, which pixels the face covers).
+    /// Without a texture, a flat grey one at the base state stands in.
     pub fn render_state(
         &mut self,
         state: &FaceState,
         mask: Option<&mut Mask>,
     ) -> Result<Frame, SynthesisError> {
         if self.texture.is_none() {
-            let grey = Frame::filled(self.width, self.height, 128, 128, 128);
-            self.set_texture(grey)?;
+            let base = self.state(&self.base.clone());
+            let face = ShapedFace::new(&self.model, &base.shape)?;
+            self.source = face.project_positions(&self.camera, &base)?;
+            let (w, h) = (self.width, self.height);
+            self.grey
+                .get_or_insert_with(|| Frame::filled(w, h, 128, 128, 128));
         }
         let face = ShapedFace::new(&self.model, &state.shape)?;
         face.project(
@@ -172,7 +184,7 @@ impl Synthesizer {
             &mut self.target,
         )?;
         let mut frame = Frame::filled(self.width, self.height, 0, 0, 0);
-        if let Some(texture) = &self.texture {
+        if let Some(texture) = self.texture.as_ref().or(self.grey.as_ref()) {
             self.renderer
                 .render(texture, &self.source, &self.target, &mut frame, mask)?;
         }

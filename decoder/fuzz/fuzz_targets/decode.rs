@@ -10,7 +10,7 @@
 #![no_main]
 
 use candide::Model;
-use facecodec_decoder::{Decoder, DecoderConfig, Output};
+use facecodec_decoder::{Decoder, DecoderConfig, InputKind, Output};
 use libfuzzer_sys::fuzz_target;
 use std::sync::OnceLock;
 
@@ -69,7 +69,12 @@ fuzz_target!(|data: &[u8]| {
         ..DecoderConfig::default()
     };
     let packets = mode & 1 == 1;
-    let mut decoder = Decoder::with_config(model().clone(), config, packets);
+    let kind = if packets {
+        InputKind::Packets
+    } else {
+        InputKind::Stream
+    };
+    let mut decoder = Decoder::with_config(model().clone(), config, kind);
     let mut check = Check {
         frames: 0,
         next_index: 0,

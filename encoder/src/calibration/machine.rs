@@ -74,7 +74,8 @@ pub enum Phase {
     WaitingForFace { frames_without_face: usize },
     /// Calibrated; motion analysis runs.
     Calibrated,
-    /// Lost after having been calibrated; searching again every frame.
+    /// Lost after having been calibrated (or a re-fit requested); searching again at
+    /// every frame the gap since the last calibration allows.
     Lost {
         reason: LostReason,
         frames_lost: usize,
@@ -246,10 +247,18 @@ impl CalibrationMachine {
 
     /// Motion analysis tracked frame `frame` well: a face that was lost and is tracked
     /// again without a new fit counts as found (nothing is sent for it).
+    /// A requested re-fit stays pending until it is made.
     pub fn on_tracking(&mut self, frame: u64) -> Option<CalibrationEvent> {
-        let Phase::Lost { frames_lost, .. } = self.phase else {
+        let Phase::Lost {
+            frames_lost,
+            ref reason,
+        } = self.phase
+        else {
             return None;
         };
+        if *reason == LostReason::Requested {
+            return None;
+        }
         self.phase = Phase::Calibrated;
         Some(CalibrationEvent::Recovered { frame, frames_lost })
     }

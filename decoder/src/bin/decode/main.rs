@@ -8,7 +8,9 @@ mod stats;
 
 use args::Args;
 use clap::Parser;
-use facecodec_cli::{hint_if_stdin_is_a_terminal, load_model, write_json, Output};
+use facecodec_cli::{
+    exit_with, hint_if_stdin_is_a_terminal, load_model, usage, write_json, Failure, Output,
+};
 use facecodec_decoder::{parameter_checksum, Decoder, Output as Decoded};
 use facecodec_video::{FrameSink, PngSink, VideoFormat, Y4mSink};
 use reference::Reference;
@@ -16,25 +18,9 @@ use stats::{summary_line, DecodeStats};
 use std::io::{IsTerminal, Read};
 use std::time::Instant;
 
-/// Why `decode` stops: a sentence and an exit status (1: input or output, 2: options).
-struct Failure(i32, String);
-
-impl<E: std::fmt::Display> From<E> for Failure {
-    fn from(e: E) -> Failure {
-        Failure(1, e.to_string())
-    }
-}
-
 fn main() {
     let args = Args::parse();
-    let code = match run(&args) {
-        Ok(clean) => i32::from(!clean),
-        Err(Failure(code, message)) => {
-            eprintln!("decode: {message}");
-            code
-        }
-    };
-    std::process::exit(code);
+    exit_with("decode", run(&args));
 }
 
 /// What the decode writes to, opened as frames come.
@@ -43,7 +29,8 @@ struct Sinks {
     sinks: Vec<Box<dyn FrameSink>>,
     format: Option<VideoFormat>,
     reference: Option<Reference>,
-    values: Vec<Vec<f32>>,
+    /// (frame index, values) of every frame output.
+    values: Vec<(u64, Vec<f32>)>,
 }
 
 impl Sinks {
@@ -79,7 +66,7 @@ impl Sinks {
                 if let Some(r) = &mut self.reference {
                     r.add(f.index, &f.frame);
                 }
-                self.values.push(f.values);
+                self.values.push((f.index, f.values));
             }
             Decoded::Notice(n) => eprintln!("decode: {n}"),
         }
@@ -101,7 +88,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
     };
     let y4m = match (&args.output, &args.png) {
         (None, Some(_)) => None,
-        (o, _) => Some(Output::new(o.as_deref(), true, "video").map_err(|e| Failure(2, e))?),
+        (o, _) => Some(Output::new(o.as_deref(), true, "video").map_err(usage)?),
     };
     let mut sinks = Sinks {
         y4m,
@@ -165,7 +152,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
         decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),
         parameter_checksum: format!(
             "{:016x}",
-            parameter_checksum(sinks.values.iter().map(Vec::as_slice))
+            parameter_checksum(sinks.values.iter().map(|(_, v)| v.as_slice()))
         ),
         frame_psnr_db: quality.as_ref().map(|q| q.frame_psnr_db),
         face_psnr_db: quality.as_ref().and_then(|q| q.face_psnr_db),
@@ -173,11 +160,8 @@ fn run(args: &Args) -> Result<bool, Failure> {
     };
     if let Some(p) = &args.common.parameters {
         let mut csv = facecodec_protocol::parameters_csv_header(&header.aus);
-        for (index, values) in sinks.values.iter().enumerate() {
-            csv.push_str(&facecodec_protocol::parameters_csv_row(
-                index as u64,
-                values,
-            ));
+        for (index, values) in &sinks.values {
+            csv.push_str(&facecodec_protocol::parameters_csv_row(*index, values));
         }
         std::fs::write(p, csv).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
     }

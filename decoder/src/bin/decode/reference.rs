@@ -16,7 +16,9 @@ pub struct Reference {
     name: String,
     source: Option<FileSource>,
     meter: Option<QualityMeter>,
+    /// Frames compared, and frames read from the original.
     frames: u64,
+    read: u64,
     best_frame_db: f64,
     /// Why the figures are left out (said once, as a warning).
     problem: Option<String>,
@@ -36,6 +38,7 @@ impl Reference {
             source: None,
             meter: None,
             frames: 0,
+            read: 0,
             best_frame_db: 0.0,
             problem: None,
         };
@@ -55,6 +58,9 @@ impl Reference {
                     r.source = Some(s);
                 }
             }
+            Err(facecodec_video::VideoError::PartialFile { len, frame, .. }) => r.fail(format!(
+                "it is {len} bytes, not a whole number of the stream's {frame}-byte frames"
+            )),
             Err(e) => r.fail(e.to_string()),
         }
         r
@@ -70,21 +76,39 @@ impl Reference {
         }
     }
 
-    /// Compares decoded frame `index` with the original's next frame.
+    /// Compares decoded frame `index` with the original's frame `index` (frames the
+    /// stream left out are skipped in the original too).
     pub fn add(&mut self, index: u64, decoded: &Frame) {
         if self.problem.is_some() {
             return;
         }
+        if index < self.read {
+            return self.fail(format!(
+                "the stream starts again at frame {index}: the figures would mix two videos"
+            ));
+        }
         let (Some(source), Some(meter)) = (&mut self.source, &mut self.meter) else {
             return;
         };
-        let original = match source.next_frame() {
-            Ok(Some(f)) => f,
-            Ok(None) => {
-                let n = self.frames;
-                return self.fail(format!("it has only {n} frames, the stream more"));
+        let mut original = None;
+        while self.read <= index {
+            match source.next_frame() {
+                Ok(Some(f)) => original = Some(f),
+                Ok(None) => {
+                    let n = self.read;
+                    return self.fail(format!("it has only {n} frames, the stream more"));
+                }
+                Err(facecodec_video::VideoError::PartialFile { len, frame, .. }) => {
+                    return self.fail(format!(
+                        "it is {len} bytes, not a whole number of the stream's {frame}-byte frames"
+                    ))
+                }
+                Err(e) => return self.fail(e.to_string()),
             }
-            Err(e) => return self.fail(e.to_string()),
+            self.read += 1;
+        }
+        let Some(original) = original else {
+            return;
         };
         match meter.add(index, decoded, &original) {
             Ok(q) => {

@@ -7,33 +7,19 @@ mod report;
 
 use args::Args;
 use clap::Parser;
-use facecodec_cli::{hint_if_stdin_is_a_terminal, load_model, write_json, Output};
+use facecodec_cli::{
+    exit_with, hint_if_stdin_is_a_terminal, load_model, usage, write_json, Failure, Output,
+};
 use facecodec_encoder::calibration::Calibration;
 use facecodec_encoder::{Encoder, EncoderConfig, EncoderError, EncoderOutput};
 use facecodec_video::{parse_rate, parse_size, FileSource, FrameSource, RawOptions};
-use report::{describe, summary, Overlay};
+use report::{summary, Overlay};
 use std::io::{IsTerminal, Write};
 use std::time::Instant;
 
-/// Why `encode` stops: a sentence and an exit status (1: input or output, 2: options).
-pub(crate) struct Failure(i32, String);
-
-impl<E: std::fmt::Display> From<E> for Failure {
-    fn from(e: E) -> Failure {
-        Failure(1, e.to_string())
-    }
-}
-
-fn usage(e: impl std::fmt::Display) -> Failure {
-    Failure(2, e.to_string())
-}
-
 fn main() {
     let args = Args::parse();
-    if let Err(Failure(code, message)) = run(&args) {
-        eprintln!("encode: {message}");
-        std::process::exit(code);
-    }
+    exit_with("encode", run(&args).map(|()| true));
 }
 
 fn run(args: &Args) -> Result<(), Failure> {
@@ -64,17 +50,12 @@ fn run(args: &Args) -> Result<(), Failure> {
             .map_err(|e| format!("calibration {}: {e}", p.display()))?;
         config.calibration = Some(c);
     }
+    // Created with the first row: a run that finds no face leaves no file behind.
     let mut csv = match &args.common.parameters {
-        Some(p) => {
-            let mut w = std::io::BufWriter::new(
-                std::fs::File::create(p)
-                    .map_err(|e| format!("cannot create {}: {e}", p.display()))?,
-            );
-            w.write_all(facecodec_protocol::parameters_csv_header(&config.units).as_bytes())?;
-            Some(w)
-        }
+        Some(p) => Some(Output::new(Some(p), false, "parameters").map_err(usage)?),
         None => None,
     };
+    let csv_header = facecodec_protocol::parameters_csv_header(&config.units);
     let mut encoder = Encoder::new(model, config).map_err(|e| match e {
         EncoderError::Bitrate { .. } | EncoderError::Settings(_) => usage(e),
         e => Failure::from(e),
@@ -84,27 +65,40 @@ fn run(args: &Args) -> Result<(), Failure> {
     let mut wrote_signature = false;
     let mut bits = 0u64;
     while let Some(frame) = source.next_frame()? {
-        encoder.send_frame(frame.clone())?;
+        let shown = args.overlay.as_ref().map(|_| frame.clone());
+        encoder.send_frame(frame)?;
         while let Some(o) = encoder.receive() {
             match o {
                 EncoderOutput::Packet(p) => {
                     if !wrote_signature {
                         out.write_all(&facecodec_protocol::signature())?;
                         wrote_signature = true;
+                        // The stream opened: the calibration it starts from is known.
+                        if let (Some(p), Some(c)) =
+                            (&args.write_calibration, encoder.initial_calibration())
+                        {
+                            c.write(p)
+                                .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+                        }
                     }
                     out.write_all(&p.data)?;
                     bits += p.data.len() as u64 * 8;
                     // Packets leave as soon as they are complete (live pipes).
                     out.flush()?;
                 }
-                EncoderOutput::Frame(r) => {
+                EncoderOutput::Report(r) => {
                     if let Some(w) = csv.as_mut() {
+                        if r.frame == 0 {
+                            w.write_all(csv_header.as_bytes())?;
+                        }
                         let row = facecodec_protocol::parameters_csv_row(r.frame, &r.parameters);
                         w.write_all(row.as_bytes())?;
                     }
-                    if let (Some(dir), Some(h)) = (&args.overlay, encoder.header()) {
+                    if let (Some(dir), Some(h), Some(frame)) =
+                        (&args.overlay, encoder.header(), &shown)
+                    {
                         let picture = Overlay {
-                            frame: &frame,
+                            frame,
                             format: &format,
                             model: encoder.model(),
                             camera: &h.camera,
@@ -112,7 +106,7 @@ fn run(args: &Args) -> Result<(), Failure> {
                         picture.write(dir, r.frame, &r.analysis.state)?;
                     }
                 }
-                EncoderOutput::Notice(n) => eprintln!("encode: {}", describe(&n)),
+                EncoderOutput::Notice(n) => eprintln!("encode: {n}"),
             }
         }
         let n = encoder.stats().map_or(0, |s| s.frames);
@@ -125,13 +119,16 @@ fn run(args: &Args) -> Result<(), Failure> {
         }
     }
     let mut stats = encoder.flush().map_err(|e| match e {
-        EncoderError::NoFace { .. } if !source.is_y4m() => Failure(
-            1,
-            format!(
-                "{e}; the input is read as raw {}x{} frames: if that is not its size, pass --size WxH",
-                format.width, format.height
-            ),
-        ),
+        EncoderError::NoFace { .. } => {
+            let mut message = format!("{e} (or pass --calibration FILE)");
+            if !source.is_y4m() {
+                message += &format!(
+                    "; the input is read as raw {}x{} frames: if that is not its size, pass --size WxH",
+                    format.width, format.height
+                );
+            }
+            Failure::from(message)
+        }
         e => Failure::from(e),
     })?;
     while let Some(p) = encoder.receive_packet() {
@@ -147,10 +144,6 @@ fn run(args: &Args) -> Result<(), Failure> {
     }
     if !args.common.quiet {
         eprintln!("encode: {}", summary(&stats));
-    }
-    if let (Some(p), Some(c)) = (&args.write_calibration, encoder.initial_calibration()) {
-        c.write(p)
-            .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
     }
     if let Some(p) = &args.common.stats {
         write_json(p, &stats)?;

@@ -1,8 +1,9 @@
-//! What `encode` tells the user: notices, the summary line, mesh overlays.
+//! What `encode` tells the user besides the library's notices: the summary line, mesh
+//! overlays.
 
-use crate::Failure;
 use candide::{Frame, ShapedFace};
-use facecodec_encoder::{EncodeStats, Notice};
+use facecodec_cli::Failure;
+use facecodec_encoder::EncodeStats;
 use facecodec_video::VideoError;
 
 pub fn summary(s: &EncodeStats) -> String {
@@ -24,33 +25,6 @@ pub fn summary(s: &EncodeStats) -> String {
         );
     }
     line
-}
-
-pub fn describe(n: &Notice) -> String {
-    match n {
-        Notice::WaitingForFace { input } => format!("no face in frame {input}: waiting for one"),
-        Notice::FaceFound { input, copies } => format!(
-            "face found in frame {input}; frames 0..{} are sent as copies of it",
-            copies.saturating_sub(1)
-        ),
-        Notice::TrackingLost { frame, reason } => {
-            format!("tracking lost at frame {frame}: {reason}")
-        }
-        Notice::Recovered { frame } => format!("tracking recovered at frame {frame}"),
-        Notice::Recalibrated { frame, new_texture } => format!(
-            "recalibrated at frame {frame}{}",
-            if *new_texture {
-                " (new reference texture)"
-            } else {
-                ""
-            }
-        ),
-        Notice::MissingFrames { first, count } => {
-            format!("{count} frame slots from {first} got no frame: sent as skipped")
-        }
-        Notice::EarlyFrame { input } => format!("input frame {input} came too early: not used"),
-        other => format!("{other:?}"),
-    }
 }
 
 /// The tracked mesh drawn on the input, one PNG per frame.

@@ -1,0 +1,198 @@
+//! The encoder library as a program drives it: timestamps mapped onto frame slots, a
+//! wait for a face, re-fits on request, the maximum packet size.
+
+use candide::{Frame, Model};
+use facecodec_encoder::calibration::{Calibration, Calibrator};
+use facecodec_encoder::{EncodedPacket, Encoder, EncoderConfig, EncoderOutput, Notice, PacketKind};
+use facecodec_tests::fixture;
+use facecodec_video::read_all;
+use std::time::Duration;
+
+fn clip() -> (facecodec_video::VideoFormat, Vec<Frame>, Calibration) {
+    let (format, frames) = read_all(fixture("carphone_clip_qcif.y4m")).unwrap();
+    let cal = Calibration::read(
+        &fixture("carphone_clip_qcif.calibration.json"),
+        &Model::candide3(),
+    )
+    .unwrap();
+    (format, frames, cal)
+}
+
+/// A calibrator that finds no face in a flat frame, and the committed fit elsewhere.
+struct Scripted(Calibration);
+
+impl Calibrator for Scripted {
+    fn calibrate(
+        &mut self,
+        frame: &Frame,
+    ) -> Result<Option<Calibration>, facecodec_encoder::EncoderError> {
+        let flat = frame.y.data.iter().all(|&v| v == frame.y.data[0]);
+        Ok((!flat).then(|| self.0.clone()))
+    }
+}
+
+struct Run {
+    packets: Vec<EncodedPacket>,
+    notices: Vec<Notice>,
+    slots: Vec<u64>,
+}
+
+fn drain(encoder: &mut Encoder, run: &mut Run) {
+    while let Some(o) = encoder.receive() {
+        match o {
+            EncoderOutput::Packet(p) => run.packets.push(p),
+            EncoderOutput::Notice(n) => run.notices.push(n),
+            EncoderOutput::Report(r) => run.slots.push(r.frame),
+        }
+    }
+}
+
+fn new_run() -> Run {
+    Run {
+        packets: Vec::new(),
+        notices: Vec::new(),
+        slots: Vec::new(),
+    }
+}
+
+/// Frames at their capture times: a late frame leaves skipped slots, an early one is
+/// not used, a clock jump skips at most 10 s, and waiting for a face keeps every frame.
+#[test]
+fn timestamps_map_frames_onto_slots() {
+    let (format, frames, cal) = clip();
+    let fps = format.fps_f64();
+    let at = |slot: f64| Duration::from_secs_f64(100.0 + slot / fps);
+    let mut config = EncoderConfig::new(format);
+    config.frame_reports = true;
+    // Two flat frames first: the face is found in the third, at slot 2.
+    let blank = Frame::filled(format.width, format.height, 60, 128, 128);
+    let mut encoder =
+        Encoder::with_calibrator(Model::candide3(), config, Box::new(Scripted(cal))).unwrap();
+    let mut run = new_run();
+    let mut times = vec![0.0, 1.0];
+    let mut inputs = vec![blank.clone(), blank];
+    // Frames 0..10 on time, then slots 10 and 11 missed, a frame early (in slot 12's
+    // place twice), then a 60-s jump of the clock.
+    for k in 0..10 {
+        times.push(2.0 + k as f64);
+        inputs.push(frames[k].clone());
+    }
+    times.extend([14.0, 14.2, 15.0, 15.0 + 60.0 * fps, 16.0 + 60.0 * fps]);
+    inputs.extend(frames[10..15].iter().cloned());
+    for (t, f) in times.iter().zip(inputs) {
+        encoder.send_frame_at(f, at(*t)).unwrap();
+        drain(&mut encoder, &mut run);
+    }
+    let stats = encoder.flush().unwrap();
+    drain(&mut encoder, &mut run);
+    assert!(run.notices.contains(&Notice::WaitingForFace { input: 0 }));
+    assert!(
+        run.notices.contains(&Notice::FaceFound {
+            input: 2,
+            copies: 2
+        }),
+        "{:?}",
+        run.notices
+    );
+    // Slots 0..=11 from the wait and the frames on time, no frame dropped after the face.
+    assert_eq!(&run.slots[..12], &(0..12).collect::<Vec<u64>>()[..]);
+    assert!(run.notices.contains(&Notice::MissingFrames {
+        first: 12,
+        count: 2
+    }));
+    assert!(run.notices.contains(&Notice::EarlyFrame { input: 13 }));
+    let max_gap = (10.0 * fps).round() as u64;
+    assert!(
+        run.notices.contains(&Notice::MissingFrames {
+            first: 16,
+            count: max_gap
+        }),
+        "a clock jump skips at most 10 s: {:?}",
+        run.notices
+    );
+    // After the jump the frames keep their spacing.
+    assert_eq!(
+        &run.slots[12..],
+        &[14, 15, 16 + max_gap, 17 + max_gap],
+        "{:?}",
+        run.notices
+    );
+    let last = *run.slots.last().unwrap();
+    assert_eq!(stats.frames, last + 1);
+    assert_eq!(stats.missing_frames, 2 + max_gap);
+    assert_eq!(stats.frames_before_face, 2);
+}
+
+/// A re-fit asked for within a second of the last calibration waits for the gap and
+/// then happens; it is not forgotten when tracking is fine meanwhile.
+#[test]
+fn a_requested_refit_waits_for_the_gap_and_happens() {
+    let (format, frames, cal) = clip();
+    let mut config = EncoderConfig::new(format);
+    config.reinit.min_gap_frames = 20;
+    let mut encoder =
+        Encoder::with_calibrator(Model::candide3(), config, Box::new(Scripted(cal.clone())))
+            .unwrap();
+    let mut run = new_run();
+    for (k, f) in frames.iter().enumerate() {
+        if k == 5 {
+            encoder.request_recalibration();
+        }
+        encoder.send_frame(f.clone()).unwrap();
+        drain(&mut encoder, &mut run);
+    }
+    encoder.flush().unwrap();
+    drain(&mut encoder, &mut run);
+    let refits: Vec<&Notice> = run
+        .notices
+        .iter()
+        .filter(|n| matches!(n, Notice::Recalibrated { .. }))
+        .collect();
+    assert_eq!(refits.len(), 1, "{:?}", run.notices);
+    assert!(
+        matches!(refits[0], Notice::Recalibrated { frame: 20, .. }),
+        "{refits:?}"
+    );
+    assert!(!run
+        .notices
+        .iter()
+        .any(|n| matches!(n, Notice::Recovered { .. })));
+}
+
+/// With the smallest maximum packet size, every datagram packet fits it, the textures
+/// are marked reliable, and the stream still decodes to every frame.
+#[test]
+fn packets_fit_the_maximum_size() {
+    let (format, frames, cal) = clip();
+    let mut config = EncoderConfig::new(format);
+    config.calibration = Some(cal);
+    config.bitrate_bps = 100_000.0;
+    config.max_packet_bytes = facecodec_protocol::MIN_PACKET_BYTES;
+    let mut encoder = Encoder::new(Model::candide3(), config.clone()).unwrap();
+    let mut run = new_run();
+    for f in &frames {
+        encoder.send_frame(f.clone()).unwrap();
+        drain(&mut encoder, &mut run);
+    }
+    let stats = encoder.flush().unwrap();
+    drain(&mut encoder, &mut run);
+    for p in &run.packets {
+        if p.kind.must_arrive() || p.data.len() > config.max_packet_bytes {
+            assert!(p.reliable, "{:?} {}", p.kind, p.data.len());
+        } else {
+            assert!(!p.reliable);
+        }
+        if !p.reliable {
+            assert!(p.data.len() <= config.max_packet_bytes);
+        }
+    }
+    assert!(run
+        .packets
+        .iter()
+        .any(|p| p.kind == PacketKind::ReferenceTexture && p.reliable));
+    assert!(stats.largest_packet_bytes > config.max_packet_bytes as u64);
+    assert_eq!(stats.frames, 30);
+    // A limit under what one frame may need is refused.
+    config.max_packet_bytes = 100;
+    assert!(Encoder::new(Model::candide3(), config).is_err());
+}
