@@ -125,7 +125,7 @@ impl Reference {
             let best = self.best_frame_db;
             self.fail(format!(
                 "it does not look like the encoded video (no decoded frame is within \
-                 {SAME_VIDEO_DB} dB of it, the best {best:.1} dB): is it the right file?"
+                 {SAME_VIDEO_DB} dB of it, the best {best:.1} dB), so it is probably the wrong file"
             ));
         }
         if self.problem.is_none() && self.frames < decoded_frames {
