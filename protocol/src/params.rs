@@ -848,7 +848,7 @@ pub enum FrameOrigin {
 #[derive(Debug, Clone, PartialEq)]
 pub enum DecoderEvent {
     /// The parameters of one frame; every index appears exactly once, in order (except
-    /// inside a gap longer than [`MAX_CONCEAL`] frames, reported by one Concealed event).
+    /// inside a gap longer than 300 frames (SPEC §3.2), reported by one Concealed event).
     Frame {
         index: u64,
         values: Vec<f32>,
