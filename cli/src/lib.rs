@@ -169,6 +169,71 @@ impl Write for Output {
     }
 }
 
+/// The network identity options `encode` and `decode` share.
+#[derive(Debug, Clone, clap::Args)]
+pub struct IdentityArgs {
+    /// This side's identity for calls: a private key and self-signed certificate (PEM),
+    /// made on first use with mode 0600 and never overwritten (default:
+    /// $XDG_CONFIG_HOME/facecodec/identity.pem, or ~/.config/facecodec/identity.pem).
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
+    /// Prints this side's fingerprint (sha256:…, what the other side passes to --peer or
+    /// --allow), making the --key file if it is missing, and exits.
+    #[arg(long)]
+    pub fingerprint: bool,
+}
+
+impl IdentityArgs {
+    /// The key file: --key, or the default under the user's configuration directory
+    /// (made, mode 0700, when missing).
+    pub fn key_path(&self) -> Result<PathBuf, Failure> {
+        if let Some(p) = &self.key {
+            return Ok(p.clone());
+        }
+        let base = std::env::var_os("XDG_CONFIG_HOME")
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".config")))
+            .ok_or("no --key given and neither XDG_CONFIG_HOME nor HOME is set")?;
+        let dir = base.join("facecodec");
+        if !dir.exists() {
+            use std::os::unix::fs::DirBuilderExt;
+            std::fs::DirBuilder::new()
+                .recursive(true)
+                .mode(0o700)
+                .create(&dir)
+                .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        }
+        Ok(dir.join("identity.pem"))
+    }
+
+    /// The identity, made on first use (said on stderr).
+    pub fn load(&self, program: &str) -> Result<facecodec_transport::Identity, Failure> {
+        let path = self.key_path()?;
+        let (identity, created) = facecodec_transport::Identity::load_or_create(&path)?;
+        if created {
+            eprintln!(
+                "{program}: made a new identity in {} ({})",
+                path.display(),
+                identity.fingerprint()
+            );
+        }
+        Ok(identity)
+    }
+
+    /// `--fingerprint`: the fingerprint on stdout.
+    pub fn print_fingerprint(&self, program: &str) -> Result<(), Failure> {
+        let identity = self.load(program)?;
+        println!("{}", identity.fingerprint());
+        Ok(())
+    }
+}
+
+/// Parses a fingerprint option (`--peer`, `--allow`).
+pub fn fingerprint(text: &str) -> Result<facecodec_transport::Fingerprint, String> {
+    text.parse().map_err(|e: facecodec_transport::TransportError| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -241,6 +241,8 @@ pub struct Decoder {
     /// Why decoding stopped, once it did.
     failed: Option<String>,
     summary: DecodeSummary,
+    /// Picked up under way: the first frame shown sets the first index output.
+    joining: bool,
 }
 
 impl Decoder {
@@ -283,7 +285,17 @@ impl Decoder {
             finalised: false,
             failed: None,
             summary: DecodeSummary::default(),
+            joining: false,
         }
+    }
+
+    /// The stream is picked up under way (a receiver that connected to a call in
+    /// progress): output starts at the first frame the stream can show (its next
+    /// Refresh), with that frame's index; nothing is output or concealed for the frames
+    /// before. Call it before sending the packets of the join.
+    pub fn join(&mut self) {
+        self.joining = true;
+        self.stream.join();
     }
 
     pub fn model(&self) -> &Model {
@@ -473,6 +485,9 @@ impl Decoder {
                 values,
                 origin,
             } => {
+                if std::mem::take(&mut self.joining) {
+                    self.next_index = index;
+                }
                 if index < self.next_index {
                     return Ok(()); // stale or duplicate
                 }

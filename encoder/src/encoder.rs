@@ -211,6 +211,35 @@ impl Encoder {
         }
     }
 
+    /// Asks for a Refresh as soon as the rate allows (the next frame, usually): a
+    /// receiver that lost a packet resumes there instead of at the next periodic one.
+    pub fn request_refresh(&mut self) {
+        if let Some(s) = &mut self.stream {
+            s.request_refresh();
+        }
+    }
+
+    /// A new target rate from the next frame on (a call's path changed; within
+    /// [`crate::MIN_BITRATE_BPS`]..=[`crate::MAX_BITRATE_BPS`]). The packet interval
+    /// stays the one chosen at the start.
+    pub fn set_bitrate(&mut self, bps: f64) {
+        let bps = bps.clamp(crate::MIN_BITRATE_BPS, crate::MAX_BITRATE_BPS);
+        self.config.bitrate_bps = bps;
+        if let Some(s) = &mut self.stream {
+            s.set_bitrate(bps);
+        }
+    }
+
+    /// A new largest datagram packet (a transport's limit changed): from the next
+    /// packet on; at least [`facecodec_protocol::MIN_PACKET_BYTES`].
+    pub fn set_max_packet_bytes(&mut self, bytes: usize) {
+        let bytes = bytes.max(facecodec_protocol::MIN_PACKET_BYTES);
+        self.config.max_packet_bytes = bytes;
+        if let Some(s) = &mut self.stream {
+            s.set_max_packet_bytes(bytes);
+        }
+    }
+
     /// Loads the face networks now (they load at the first frame otherwise), so that a
     /// live source's first frames do not wait for them. Nothing to do when a calibration
     /// was given.

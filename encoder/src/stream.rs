@@ -232,6 +232,21 @@ impl Stream {
         &self.header
     }
 
+    pub(crate) fn request_refresh(&mut self) {
+        self.rate.request_refresh();
+    }
+
+    pub(crate) fn set_bitrate(&mut self, bps: f64) {
+        self.config.bitrate_bps = bps;
+        self.rate.set_target_bps(bps);
+        self.all_bytes.limit = 1.1 * bps * 10.0;
+    }
+
+    pub(crate) fn set_max_packet_bytes(&mut self, bytes: usize) {
+        self.config.max_packet_bytes = bytes;
+        self.params.set_max_packet_bytes(Some(bytes));
+    }
+
     pub(crate) fn frames(&self) -> u64 {
         self.frames
     }

@@ -264,3 +264,18 @@ mod tests {
         }
     }
 }
+
+/// A varint (§1) at the start of `buf`: (value, bytes used); None when `buf` ends
+/// inside it or it is malformed (over 10 bytes, over 64 bits, non-minimal). For the
+/// framings around the stream (the QUIC transport's, SPEC §7).
+pub fn read_varint(buf: &[u8]) -> Option<(u64, usize)> {
+    match parse_varint(buf, 10, "varint") {
+        Ok(VarintParse::Done(v, n)) => Some((v, n)),
+        _ => None,
+    }
+}
+
+/// Appends `v` as a varint (§1).
+pub fn push_varint(out: &mut Vec<u8>, v: u64) {
+    write_varint(out, v)
+}

@@ -32,7 +32,7 @@ mod stream;
 mod texture;
 pub mod trajectories;
 
-pub use bytes::{crc16, crc32};
+pub use bytes::{crc16, crc32, push_varint, read_varint};
 pub use csv::{parameters_csv_header, parameters_csv_row};
 pub use error::{ProtocolError, Result};
 pub use packet::{

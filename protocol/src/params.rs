@@ -506,6 +506,12 @@ impl ParameterEncoder {
         self.next_frame
     }
 
+    /// A new largest packet from the next packet on (a transport's datagram limit
+    /// changed); at least [`MIN_PACKET_BYTES`].
+    pub fn set_max_packet_bytes(&mut self, max: Option<usize>) {
+        self.config.max_packet_bytes = max.map(|m| m.max(MIN_PACKET_BYTES));
+    }
+
     /// The knob the next coded frame is predicted to change from.
     pub fn current_q(&self) -> u8 {
         self.state.q
@@ -893,6 +899,10 @@ pub struct ParameterDecoder {
     last_out: Vec<f64>,
     velocity: Vec<f64>,
     ended: bool,
+    /// Picking a stream up under way ([`ParameterDecoder::join`]).
+    joining: bool,
+    /// While joining, a Recalibration set the state: Parameters right after it decode.
+    joined_by_recalibration: bool,
 }
 
 /// Velocity decay per concealed frame: extrapolation fades into a hold.
@@ -923,11 +933,30 @@ impl ParameterDecoder {
             next_out: 0,
             skipped: Vec::new(),
             ended: false,
+            joining: false,
+            joined_by_recalibration: false,
         })
     }
 
     pub fn parameter_count(&self) -> usize {
         self.state.p()
+    }
+
+    /// The stream is picked up under way (a receiver that connected to a call in
+    /// progress, SPEC §7.4): nothing is concealed for the frames before it joined.
+    /// Output starts at the first Refresh, or at a Recalibration whose Parameters follow
+    /// it without a gap; packets before that are passed over silently.
+    pub fn join(&mut self) {
+        self.joining = true;
+        self.joined_by_recalibration = false;
+        self.synced = false;
+        self.skipped.clear();
+    }
+
+    /// Whether the decoder is still waiting for the first frame it can show after
+    /// [`ParameterDecoder::join`].
+    pub fn is_joining(&self) -> bool {
+        self.joining
     }
 
     /// Next frame index that will be emitted.
@@ -1024,6 +1053,27 @@ impl ParameterDecoder {
                 });
             }
             return out;
+        }
+        if self.joining {
+            match packet {
+                Packet::Parameters(p)
+                    if self.joined_by_recalibration && p.first_frame == self.next_frame() =>
+                {
+                    self.joining = false;
+                }
+                Packet::Parameters(_) => return out,
+                Packet::Refresh(r) => {
+                    self.joining = false;
+                    self.next_out = self.next_out.max(r.frame_index);
+                }
+                Packet::Recalibration(c) => {
+                    self.next_out = self.next_out.max(c.frame_index);
+                    self.recalibration(c, &mut out);
+                    self.joined_by_recalibration = self.synced;
+                    return out;
+                }
+                _ => {}
+            }
         }
         match packet {
             Packet::Parameters(p) => self.parameters(p, &mut out),

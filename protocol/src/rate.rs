@@ -96,6 +96,8 @@ pub struct RateController {
     q_sum: f64,
     /// Bits of the last Refresh (or its estimate), reserved ahead of the next one.
     refresh_bits: f64,
+    /// A Refresh was asked for (a receiver lost a packet): sent as soon as it fits.
+    refresh_wanted: bool,
 }
 
 /// Bits kept free under the window limit for the arithmetic coder's rounding and the
@@ -148,7 +150,25 @@ impl RateController {
             q_sum: 0.0,
             // ≈ 7 bytes of framing + 14 levels of 1-2 bytes.
             refresh_bits: 240.0,
+            refresh_wanted: false,
         }
+    }
+
+    /// Asks for a Refresh at the next frame the 2-s window has room for, closing the
+    /// open packet early: a receiver that lost a packet resumes there (SPEC §4.4).
+    pub fn request_refresh(&mut self) {
+        self.refresh_wanted = true;
+    }
+
+    /// A new target from the next frame on (the call's path changed): the window limit
+    /// and the bucket follow it.
+    pub fn set_target_bps(&mut self, target_bps: f64) {
+        self.config.target_bps = target_bps;
+        let c = &self.config;
+        self.report.window_limit_bits = c.tolerance * c.target_bps * c.window_seconds;
+        let slack = ((c.tolerance - 1.0) * c.window_seconds).max(0.05);
+        self.bucket_cap = slack * c.target_bps;
+        self.bucket = self.bucket.min(self.bucket_cap);
     }
 
     pub fn config(&self) -> RateConfig {
@@ -210,6 +230,14 @@ impl RateController {
         self.log_lambda = (self.log_lambda + LAMBDA_INTEGRAL_GAIN * error).clamp(-12.0, 14.0);
         let lambda = (self.log_lambda + 1.0 * error).clamp(-12.0, 16.0).exp();
 
+        if self.refresh_wanted {
+            let q = enc.current_q().min(self.config.max_q);
+            let t = enc.trial(x, FrameControl::refresh(q))?;
+            // The open packet is closed first: its bits go out in this slot too.
+            if t.bits + open <= limit - self.history_bits(0) as f64 {
+                return Ok(FrameControl::refresh(q));
+            }
+        }
         if let Some(period) = self.config.refresh_seconds {
             let due = self.frames_since_refresh as f64 >= period * self.config.fps;
             // Sent between packets (no open packet), so it does not cut one short.
@@ -278,6 +306,7 @@ impl RateController {
         }
         if control.kind == FrameKind::Refresh {
             self.frames_since_refresh = 0;
+            self.refresh_wanted = false;
         } else {
             self.frames_since_refresh += 1;
         }

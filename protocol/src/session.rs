@@ -36,6 +36,7 @@ pub struct StreamDecoder {
     /// Events of the packet being delivered, not yet polled.
     pending: VecDeque<StreamEvent>,
     finished: bool,
+    joining: bool,
 }
 
 impl StreamDecoder {
@@ -54,6 +55,16 @@ impl StreamDecoder {
             failed: false,
             pending: VecDeque::new(),
             finished: false,
+            joining: false,
+        }
+    }
+
+    /// The stream is picked up under way ([`ParameterDecoder::join`]): call before the
+    /// packets of the join (the Header may come again, and is then the same).
+    pub fn join(&mut self) {
+        self.joining = true;
+        if let Some(p) = &mut self.params {
+            p.join();
         }
     }
 
@@ -155,7 +166,11 @@ impl StreamDecoder {
                 }
                 // A repeated identical header (for late joiners) changes nothing.
                 if self.header.as_ref() != Some(&*h) {
-                    self.params = Some(ParameterDecoder::with_fingerprint(&h, self.fingerprint)?);
+                    let mut params = ParameterDecoder::with_fingerprint(&h, self.fingerprint)?;
+                    if self.joining {
+                        params.join();
+                    }
+                    self.params = Some(params);
                     self.header = Some((*h).clone());
                     out.push(StreamEvent::Header(h));
                 }

@@ -31,12 +31,21 @@ Examples:
   decode clip.fcdc -o out.y4m --parameters shown.csv     # per-frame head pose and AUs
   encode --device /dev/video0 | decode --view            # a live call on one machine
   decode clip.fcdc --view -o out.y4m                     # watch it and keep it
+  decode --fingerprint                                   # this receiver's identity
+  decode --listen 0.0.0.0:4433 --allow sha256:… --view   # take a call over QUIC
 
 --view shows the frames in a window at their presentation times (a frame interval
 apart; the first frame of each packet as it arrives), scaled up for small sizes, with
 the bit rate, frame rate and latency in the title. Closing the window (or Escape) ends
 the decode cleanly; every other output still gets what was decoded. It needs a display
 (DISPLAY or WAYLAND_DISPLAY; on a server, xvfb-run).
+
+--listen ADDR:PORT takes a call from `encode --send` over QUIC (TLS 1.3 with pinned
+certificates both ways): only senders given with --allow get in (--key is this side's
+identity, made on first use; `decode --fingerprint` prints it for the sender's --peer).
+Lost datagrams are concealed and reported to the sender, which answers with a Refresh
+at once. A receiver that starts while the call is under way begins at the next Refresh
+(the output then starts at that frame). The decode ends when the call does.
 
 --stats writes JSON (one object, newline-terminated): frames, concealed frames, damage
 reports, decode speed, a checksum of the decoded parameters, and with --reference
@@ -68,6 +77,24 @@ pub struct Args {
     /// Shows the decoded frames in a window, at their presentation times.
     #[arg(long)]
     pub view: bool,
+    /// Waits for a sender (`encode --send`) on ADDR:PORT (port 0: any free one; the
+    /// address is printed as `listening on ADDR:PORT`) and decodes its call instead of
+    /// reading a stream; ends when the call ends.
+    #[arg(long, value_name = "ADDR:PORT", conflicts_with = "input")]
+    pub listen: Option<String>,
+    /// A sender's fingerprint (its `encode --fingerprint`) that may call; repeatable.
+    /// Any other sender is refused, and the listener goes on waiting.
+    #[arg(long, value_name = "sha256:HEX", value_parser = facecodec_cli::fingerprint, requires = "listen")]
+    pub allow: Vec<facecodec_transport::Fingerprint>,
+    /// Serves one call after another (-o FILE: the second call goes to FILE-2.y4m, and
+    /// so on; --stats likewise) until Ctrl-C.
+    #[arg(long, requires = "listen")]
+    pub keep_listening: bool,
+    /// Milliseconds a missing datagram is waited for before it is taken as lost.
+    #[arg(long, default_value = "60", value_name = "MS", requires = "listen")]
+    pub reorder_ms: u64,
+    #[command(flatten)]
+    pub identity: facecodec_cli::IdentityArgs,
     /// Writes per-frame times on CLOCK_MONOTONIC, CSV `frame,arrived_ns,shown_ns`
     /// (shown: put on screen with --view, else written out); join with encode --timing.
     #[arg(long, value_name = "FILE")]

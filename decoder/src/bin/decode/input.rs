@@ -3,12 +3,21 @@
 //! that the main thread can wait for bytes and for a window's events at once.
 
 use facecodec_live::monotonic_now;
+use facecodec_transport::{CallSummary, ListenEvent, ListenOptions, Listener};
 use std::io::Read;
 use std::path::PathBuf;
 use std::time::Duration;
 
 pub enum Chunk {
     Bytes { data: Vec<u8>, arrived: Duration },
+    /// One whole packet (a call's).
+    Packet { data: Vec<u8>, arrived: Duration },
+    /// A call begins; `join`: it was under way.
+    CallStarted { join: bool, from: String, peer: String },
+    /// Datagrams lost (concealed; the sender was told).
+    Lost(u64),
+    /// The call is over.
+    CallEnded(Box<CallSummary>),
     End,
     Failed(String),
 }
@@ -48,4 +57,54 @@ pub fn start(path: Option<PathBuf>) -> Result<crossbeam_channel::Receiver<Chunk>
         })
         .map_err(|e| format!("cannot start the input thread: {e}"))?;
     Ok(rx)
+}
+
+/// Starts listening for calls: the address it listens on, and the chunks of each call
+/// (refused senders and damaged datagrams are reported on stderr as they come).
+pub fn listen(
+    options: ListenOptions,
+) -> Result<(std::net::SocketAddr, crossbeam_channel::Receiver<Chunk>), String> {
+    let listener = Listener::start(options, monotonic_now).map_err(|e| e.to_string())?;
+    let addr = listener.local_addr;
+    let (tx, rx) = crossbeam_channel::unbounded();
+    std::thread::Builder::new()
+        .name("calls".into())
+        .spawn(move || {
+            for event in listener.events().iter() {
+                let chunk = match event {
+                    ListenEvent::CallStarted { from, peer, join } => Chunk::CallStarted {
+                        join,
+                        from: from.to_string(),
+                        peer: peer.to_string(),
+                    },
+                    ListenEvent::Packet { data, arrived } => Chunk::Packet { data, arrived },
+                    ListenEvent::Lost { count, .. } => Chunk::Lost(count),
+                    ListenEvent::Damaged(why) => {
+                        eprintln!("decode: dropped a datagram: {why}");
+                        continue;
+                    }
+                    ListenEvent::Refused {
+                        from,
+                        fingerprint,
+                        why,
+                    } => {
+                        let who = fingerprint.map_or("no certificate".to_string(), |f| f.to_string());
+                        eprintln!("decode: refused a sender at {from} ({who}): {why}; still listening");
+                        continue;
+                    }
+                    ListenEvent::CallEnded(summary) => Chunk::CallEnded(Box::new(summary)),
+                    _ => continue,
+                };
+                if tx.send(chunk).is_err() {
+                    return;
+                }
+            }
+            let last = match listener.join() {
+                Ok(()) => Chunk::End,
+                Err(e) => Chunk::Failed(e.to_string()),
+            };
+            let _ = tx.send(last);
+        })
+        .map_err(|e| format!("cannot start the call thread: {e}"))?;
+    Ok((addr, rx))
 }

@@ -17,7 +17,7 @@ use facecodec_live::monotonic_now;
 use facecodec_video::{FrameSink, PngSink, VideoFormat, Y4mSink};
 use input::Chunk;
 use reference::Reference;
-use stats::{summary_line, DecodeStats};
+use stats::{summary_line, CallStats, DecodeStats};
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 use view::View;
@@ -86,20 +86,105 @@ impl Sinks {
 
 /// Ok(true): a clean stream decoded; Ok(false): damaged, the output kept.
 fn run(args: &Args) -> Result<bool, Failure> {
+    if args.identity.fingerprint {
+        args.identity.print_fingerprint("decode")?;
+        return Ok(true);
+    }
     let model = load_model(args.common.model.as_deref())?;
     if args.view {
         facecodec_live::window::check_display().map_err(usage)?;
     }
-    let y4m = match (&args.output, &args.png, args.view) {
+    if let Some(addr) = &args.listen {
+        return listen(args, model, addr);
+    }
+    let from_pipe = reads_a_pipe(args.input.as_deref());
+    let input = input::start(args.input.clone())?;
+    let output = args.output.clone();
+    decode(args, model, &input, from_pipe, output.as_deref(), args.common.stats.as_deref())
+}
+
+/// `--listen`: one call (or, with --keep-listening, one after another).
+fn listen(args: &Args, model: candide::Model, addr: &str) -> Result<bool, Failure> {
+    use std::net::ToSocketAddrs;
+    if args.allow.is_empty() {
+        return Err(usage(
+            "--listen needs at least one --allow sha256:… (a sender's `encode --fingerprint`): \
+             without it no sender can get in",
+        ));
+    }
+    if args.keep_listening && args.output.is_none() && args.png.is_none() && !args.view {
+        return Err(usage(
+            "--keep-listening needs -o FILE, --png DIR or --view: calls one after another \
+             cannot share stdout",
+        ));
+    }
+    let socket_addr = addr
+        .to_socket_addrs()
+        .map_err(|e| usage(format!("--listen {addr}: not an ADDR:PORT ({e})")))?
+        .next()
+        .ok_or_else(|| usage(format!("--listen {addr}: resolves to no address")))?;
+    let identity = args.identity.load("decode")?;
+    let fingerprint = identity.fingerprint();
+    let (local, input) = input::listen(facecodec_transport::ListenOptions {
+        addr: socket_addr,
+        identity,
+        allow: args.allow.clone(),
+        keep_listening: args.keep_listening,
+        reorder_window: Duration::from_millis(args.reorder_ms),
+    })?;
+    eprintln!("decode: listening on {local} (this receiver is {fingerprint})");
+    let mut clean = true;
+    for call in 1u32.. {
+        let output = args.output.as_deref().map(|p| numbered(p, call));
+        let stats = args.common.stats.as_deref().map(|p| numbered(p, call));
+        match decode(args, model.clone(), &input, false, output.as_deref(), stats.as_deref()) {
+            Ok(c) => clean &= c,
+            Err(f) if args.keep_listening && f.code != 130 && f.message != NO_CALL => {
+                eprintln!("decode: {}", f.message);
+                clean = false;
+            }
+            Err(f) => return Err(f),
+        }
+        if !args.keep_listening || facecodec_live::interrupt::interrupted() {
+            break;
+        }
+    }
+    Ok(clean)
+}
+
+/// The n-th call's file: the first keeps the name, later ones get `-n` before the
+/// extension.
+fn numbered(path: &std::path::Path, n: u32) -> std::path::PathBuf {
+    if n == 1 || path.as_os_str() == "-" {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = match path.extension() {
+        Some(e) => format!("{stem}-{n}.{}", e.to_string_lossy()),
+        None => format!("{stem}-{n}"),
+    };
+    path.with_file_name(name)
+}
+
+const NO_CALL: &str = "the listener stopped before a call came";
+
+/// Decodes one stream (a file, a pipe or a call) to the outputs.
+fn decode(
+    args: &Args,
+    model: candide::Model,
+    input: &crossbeam_channel::Receiver<Chunk>,
+    from_pipe: bool,
+    output: Option<&std::path::Path>,
+    stats_path: Option<&std::path::Path>,
+) -> Result<bool, Failure> {
+    let y4m = match (output, &args.png, args.view) {
         (None, Some(_), _) | (None, None, true) => None,
-        (o, _, _) => Some(Output::new(o.as_deref(), true, "video").map_err(usage)?),
+        (o, _, _) => Some(Output::new(o, true, "video").map_err(usage)?),
     };
     let mut timing = match &args.timing {
         Some(p) => Some(Output::new(Some(p), false, "timing").map_err(usage)?),
         None => None,
     };
-    let from_pipe = reads_a_pipe(args.input.as_deref());
-    let input = input::start(args.input.clone())?;
     // Ctrl-C: a file stops at once; a pipe (a live encoder, which got the same Ctrl-C)
     // is read on until its sender closes it, 3 s at most, so that nothing is cut.
     facecodec_live::interrupt::install();
@@ -111,7 +196,15 @@ fn run(args: &Args) -> Result<bool, Failure> {
         reference: None,
         values: Vec::new(),
     };
-    let mut decoder = Decoder::new(model);
+    let listening = args.listen.is_some();
+    let mut decoder = if listening {
+        Decoder::for_packets(model)
+    } else {
+        Decoder::new(model)
+    };
+    let mut call: Option<CallStats> = None;
+    let mut connected_at: Option<Duration> = None;
+    let mut first_shown: Option<(u64, Duration)> = None;
     let progress = std::io::stderr().is_terminal() && !args.common.quiet && !args.view;
     let start = Instant::now();
     let cpu_start = facecodec_live::cpu_time();
@@ -124,6 +217,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
     let mut timing_header = true;
     let mut record =
         |timing: &mut Option<Output>, index: u64, arrived: Duration, shown: Duration| {
+            first_shown.get_or_insert((index, shown));
             if let Some(t) = timing.as_mut() {
                 if std::mem::take(&mut timing_header) {
                     let _ = t.write_all(b"frame,arrived_ns,shown_ns\n");
@@ -156,7 +250,51 @@ fn run(args: &Args) -> Result<bool, Failure> {
                     }
                     decoder.send_bytes(&data);
                 }
+                Ok(Chunk::Packet { data, arrived }) => {
+                    stream_bytes += data.len() as u64;
+                    last_arrival = arrived;
+                    if let Some(v) = view.as_mut() {
+                        v.bytes_arrived(arrived, data.len());
+                    }
+                    decoder.send_packet(&data);
+                }
+                Ok(Chunk::CallStarted { join, from, peer }) => {
+                    if !args.common.quiet {
+                        eprintln!(
+                            "decode: call from {from} (sender {peer}){}",
+                            if join { ", under way: it starts at the next Refresh" } else { "" }
+                        );
+                    }
+                    if join {
+                        decoder.join();
+                    }
+                    connected_at = Some(monotonic_now());
+                    call = Some(CallStats {
+                        from,
+                        sender: peer,
+                        joined: join,
+                        ..CallStats::default()
+                    });
+                }
+                Ok(Chunk::Lost(n)) => {
+                    if let Some(c) = call.as_mut() {
+                        c.lost_datagrams += n;
+                    }
+                }
+                Ok(Chunk::CallEnded(summary)) => {
+                    if !summary.clean {
+                        eprintln!("decode: the call ended early: {}", summary.why);
+                    }
+                    if let Some(c) = call.as_mut() {
+                        c.summary = Some(*summary);
+                    }
+                    input_done = true;
+                    decoder.end_of_input();
+                }
                 Ok(Chunk::End) | Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
+                    if listening && call.is_none() {
+                        return Err(Failure::from(NO_CALL));
+                    }
                     input_done = true;
                     decoder.end_of_input();
                 }
@@ -192,6 +330,12 @@ fn run(args: &Args) -> Result<bool, Failure> {
             s.flush()?;
         }
         if facecodec_live::interrupt::interrupted() {
+            if listening && call.is_none() {
+                return Err(Failure {
+                    code: 130,
+                    message: "interrupted before any call came".into(),
+                });
+            }
             let at = *interrupted_at.get_or_insert_with(Instant::now);
             if !from_pipe || at.elapsed() > Duration::from_secs(3) {
                 stopped_by = Some(INTERRUPTED.to_string());
@@ -261,6 +405,14 @@ fn run(args: &Args) -> Result<bool, Failure> {
         stopped_by: stopped_by.clone(),
         wall_seconds: start.elapsed().as_secs_f64(),
         cpu_seconds: (facecodec_live::cpu_time() - cpu_start).as_secs_f64(),
+        call: call.map(|mut c| {
+            c.first_frame = first_shown.map(|(i, _)| i);
+            c.connect_to_first_frame_s = match (connected_at, first_shown) {
+                (Some(a), Some((_, b))) => Some(b.saturating_sub(a).as_secs_f64()),
+                _ => None,
+            };
+            c
+        }),
     };
     if let Some(p) = &args.common.parameters {
         let mut csv = facecodec_protocol::parameters_csv_header(&header.aus);
@@ -272,7 +424,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
     if !args.common.quiet {
         eprintln!("decode: {}", summary_line(&stats, &summary));
     }
-    if let Some(p) = &args.common.stats {
+    if let Some(p) = stats_path {
         write_json(p, &stats)?;
     }
     if stopped_by.as_deref() == Some(INTERRUPTED) {

@@ -38,6 +38,24 @@ pub struct DecodeStats {
     pub stopped_by: Option<String>,
     pub wall_seconds: f64,
     pub cpu_seconds: f64,
+    /// `--listen`: the call.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub call: Option<CallStats>,
+}
+
+#[derive(Debug, Serialize, Default)]
+pub struct CallStats {
+    pub from: String,
+    pub sender: String,
+    /// The receiver joined a call under way (output starts at its first Refresh).
+    pub joined: bool,
+    /// The first frame index output.
+    pub first_frame: Option<u64>,
+    /// Seconds from the connection to the first frame shown (--view) or written.
+    pub connect_to_first_frame_s: Option<f64>,
+    pub lost_datagrams: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub summary: Option<facecodec_transport::CallSummary>,
 }
 
 pub fn summary_line(s: &DecodeStats, summary: &DecodeSummary) -> String {

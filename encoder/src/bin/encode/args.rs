@@ -40,6 +40,8 @@ Examples:
   encode --device /dev/video0 | decode --view                         # a call on one machine
   encode --device /dev/video0 --device-size 1280x720 --view -o call.fcdc
   encode talk.y4m --realtime --low-delay | decode --view              # a file as if live
+  encode --fingerprint                                                # this sender's identity
+  encode --device /dev/video0 --send peer.example:4433 --peer sha256:…  # a call over QUIC
 
 Live: --device /dev/video0 captures a V4L2 camera (the mode nearest --device-size
 and --device-fps, 640x480 at 30 fps by default; wide frames are halved or more for
@@ -49,6 +51,13 @@ when analysis falls behind, the oldest waiting frame is dropped (counted; the
 decoder shows a skipped frame), while a file waits. A frame waits in the encoder until its packet is full (--packet-
 interval; --low-delay for short packets at some bits' cost). Ctrl-C ends the stream
 cleanly (a second Ctrl-C at once). --view shows the input with the tracked mesh.
+
+Calls: --send HOST:PORT sends the stream over QUIC (TLS 1.3, no plaintext mode) to
+`decode --listen`: the Header and textures on a reliable stream, the parameter packets
+as datagrams; a lost one is answered with a Refresh at once. Both sides have an
+identity (--key, made on first use) and pin each other by fingerprint: the sender
+refuses any receiver but --peer, the receiver any sender not in its --allow list. A
+receiver that starts late (or restarts) picks the call up at the next Refresh.
 
 --stats writes JSON (one object, newline-terminated): frames, header_bytes,
 texture_bytes (the start-up texture), parameter_bits, parameter_bitrate_bps,
@@ -151,6 +160,20 @@ pub struct Args {
     /// with decode --timing for the latency from capture to shown).
     #[arg(long, value_name = "FILE")]
     pub timing: Option<PathBuf>,
+    /// Sends the stream over QUIC to a receiver (`decode --listen`) at HOST:PORT instead
+    /// of writing it; a file is then played at its frame rate (as --realtime).
+    #[arg(long, value_name = "HOST:PORT", conflicts_with = "output", requires = "peer")]
+    pub send: Option<String>,
+    /// The receiver's fingerprint (what its `decode --fingerprint` prints): any other
+    /// certificate is refused.
+    #[arg(long, value_name = "sha256:HEX", value_parser = facecodec_cli::fingerprint, requires = "send")]
+    pub peer: Option<facecodec_transport::Fingerprint>,
+    /// Seconds to keep trying to reach the receiver before giving up (a connection that
+    /// drops later is retried as long as the call goes on).
+    #[arg(long, default_value = "10", value_name = "S", requires = "send")]
+    pub connect_timeout: f64,
+    #[command(flatten)]
+    pub identity: facecodec_cli::IdentityArgs,
     /// Test hook: sleeps this many milliseconds per frame in analysis (an overloaded
     /// machine).
     #[arg(long, hide = true, value_name = "MS")]

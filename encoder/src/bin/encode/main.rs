@@ -22,7 +22,8 @@ use facecodec_live::modes::ModeRequest;
 use facecodec_live::window::PreviewWindow;
 use facecodec_live::{interrupt, PixelFormat};
 use facecodec_video::{parse_rate, parse_size, RawOptions};
-use output::{OutputThread, Sent};
+use facecodec_transport::{CallSender, SendOptions, SendReport, SenderEvent};
+use output::{Destination, OutputThread, Sent};
 use report::{summary, Overlay};
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
@@ -40,6 +41,9 @@ struct Stats {
     encode: EncodeStats,
     #[serde(skip_serializing_if = "Option::is_none")]
     live: Option<LiveStats>,
+    /// `--send`: what went over the network.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    transport: Option<SendReport>,
 }
 
 #[derive(serde::Serialize)]
@@ -147,7 +151,8 @@ fn plan(args: &Args) -> Result<SourcePlan, Failure> {
     Ok(SourcePlan::File {
         path,
         raw,
-        realtime: args.realtime,
+        // A call is live: a file is played at its frame rate.
+        realtime: args.realtime || args.send.is_some(),
     })
 }
 
@@ -155,11 +160,35 @@ fn run(args: &Args) -> Result<(), Failure> {
     if args.list_devices {
         return list_devices(args);
     }
+    if args.identity.fingerprint {
+        return args.identity.print_fingerprint("encode");
+    }
     let model = load_model(args.common.model.as_deref())?;
     if args.view {
         facecodec_live::window::check_display().map_err(usage)?;
     }
-    let out = Output::new(args.output.as_deref(), true, "stream").map_err(usage)?;
+    // A call connects while the source opens and the networks load.
+    let (destination, call_events) = match (&args.send, args.peer) {
+        (Some(addr), Some(peer)) => {
+            if !(args.connect_timeout.is_finite() && args.connect_timeout > 0.0) {
+                return Err(usage("--connect-timeout must be a positive number of seconds"));
+            }
+            let sender = CallSender::start(SendOptions {
+                addr: addr.clone(),
+                identity: args.identity.load("encode")?,
+                peer,
+                connect_timeout: Duration::from_secs_f64(args.connect_timeout),
+                bitrate_bps: args.bitrate,
+                min_bitrate_bps: CALL_MIN_BITRATE_BPS.min(args.bitrate),
+            })?;
+            let events = sender.events();
+            (Destination::Call(sender), Some(events))
+        }
+        _ => {
+            let out = Output::new(args.output.as_deref(), true, "stream").map_err(usage)?;
+            (Destination::Stream(out), None)
+        }
+    };
     let queue_frames = usize::from(args.queue_frames);
     let capture = Capture::start(plan(args)?, queue_frames)?;
     let live = capture.live;
@@ -231,7 +260,7 @@ fn run(args: &Args) -> Result<(), Failure> {
     } else {
         None
     };
-    let writer = OutputThread::start(out, args.timing.as_deref())?;
+    let writer = OutputThread::start(destination, args.timing.as_deref())?;
     let progress = std::io::stderr().is_terminal() && !args.common.quiet;
     let start = Instant::now();
     let cpu_start = facecodec_live::cpu_time();
@@ -268,6 +297,12 @@ fn run(args: &Args) -> Result<(), Failure> {
             None => encoder.send_frame(c.frame),
         };
         attempt!('frames, sent);
+        if let Some(events) = &call_events {
+            if !follow_the_call(&mut encoder, events, args.common.quiet) {
+                // The call stopped for good: finish() says why.
+                break 'frames;
+            }
+        }
         for slot in before..encoder.next_slot() {
             captured_at.insert(slot, c.captured);
         }
@@ -386,7 +421,12 @@ fn run(args: &Args) -> Result<(), Failure> {
     let mut stats = match flushed {
         Ok(s) => s,
         Err(e) => {
-            let _ = writer.finish();
+            let finished = writer.finish();
+            if let Err(call_failure) = finished {
+                if call_events.is_some() {
+                    return Err(call_failure);
+                }
+            }
             if let Some(m) = source_error {
                 return Err(Failure::from(m));
             }
@@ -421,7 +461,7 @@ fn run(args: &Args) -> Result<(), Failure> {
     while let Some(p) = encoder.receive_packet() {
         writer.send(Sent::of(p, &mut captured_at));
     }
-    let latency = writer.finish()?;
+    let (latency, transport) = writer.finish()?;
     if let Some(mut w) = csv {
         w.flush()?;
     }
@@ -467,6 +507,9 @@ fn run(args: &Args) -> Result<(), Failure> {
                 l.cpu_percent_of_one_core
             );
         }
+        if let Some(t) = &transport {
+            eprintln!("encode: call: {}", call_line(t));
+        }
         if end.as_ref().is_some_and(|e| e.interrupted) {
             eprintln!("encode: interrupted: the stream was closed cleanly");
         }
@@ -478,6 +521,7 @@ fn run(args: &Args) -> Result<(), Failure> {
             &Stats {
                 encode: stats,
                 live: live_stats,
+                transport,
             },
         )?;
     }
@@ -491,4 +535,60 @@ fn run(args: &Args) -> Result<(), Failure> {
         ))),
         None => Ok(()),
     }
+}
+
+/// The lowest target a call's path may push the rate to (the design range's floor).
+const CALL_MIN_BITRATE_BPS: f64 = 300.0;
+
+/// What the call asks of the encoder (a Refresh after a loss, a packet size, a rate);
+/// false once the call has stopped for good.
+fn follow_the_call(
+    encoder: &mut Encoder,
+    events: &crossbeam_channel::Receiver<SenderEvent>,
+    quiet: bool,
+) -> bool {
+    while let Ok(event) = events.try_recv() {
+        match event {
+            SenderEvent::RefreshWanted { .. } => encoder.request_refresh(),
+            SenderEvent::MaxPacketBytes(n) => {
+                // Never above the file stream's: a call sends what a file would.
+                encoder.set_max_packet_bytes(n.min(facecodec_encoder::DEFAULT_MAX_PACKET_BYTES))
+            }
+            SenderEvent::Bitrate(b) => {
+                encoder.set_bitrate(b);
+                if !quiet {
+                    eprintln!("encode: the path's round trip changed: target now {b:.0} bit/s");
+                }
+            }
+            SenderEvent::Connected { addr, peer, join } => {
+                if !quiet {
+                    eprintln!(
+                        "encode: connected to {addr} (receiver {peer}){}",
+                        if join { ", which joins the call under way" } else { "" }
+                    );
+                }
+            }
+            SenderEvent::Disconnected { why } => {
+                eprintln!("encode: the connection dropped ({why}); reconnecting");
+            }
+            SenderEvent::Stopped { .. } => return false,
+            _ => {}
+        }
+    }
+    true
+}
+
+/// The call in one line: what went over the network.
+fn call_line(t: &SendReport) -> String {
+    let s = t.seconds_after_handshake.max(1e-9);
+    format!(
+        "{} datagrams, {} stream packets, {} refreshes asked for; on the wire after the handshake {:.0} bit/s sent, {:.0} bit/s received ({} connection{})",
+        t.datagrams,
+        t.stream_packets,
+        t.refresh_requests,
+        t.wire_after_handshake.bytes_sent as f64 * 8.0 / s,
+        t.wire_after_handshake.bytes_received as f64 * 8.0 / s,
+        t.connections,
+        if t.connections == 1 { "" } else { "s" }
+    )
 }

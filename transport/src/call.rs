@@ -1,0 +1,314 @@
+//! The sender's side of a call, sans-IO: what a receiver that connects needs first (the
+//! Header, the current texture and calibration), the numbering of one connection's
+//! datagrams and stream packets, when a loss calls for a Refresh, and the target rate
+//! following the path.
+
+use crate::wire::{DatagramHeader, Message, TRANSPORT_VERSION};
+use std::time::Duration;
+
+const HEADER: u8 = 0x01;
+const TEXTURE: u8 = 0x02;
+const RECALIBRATION: u8 = 0x03;
+const REFRESH: u8 = 0x44;
+
+/// How a packet travels on the current connection.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Route {
+    Datagram(Vec<u8>),
+    Stream(Vec<u8>),
+}
+
+#[derive(Debug, Default)]
+pub struct CallState {
+    /// The stream packets a newcomer needs, in the order they were made.
+    replay: Vec<Vec<u8>>,
+    /// Datagram packets were made before this connection (it joins a call under way).
+    made_datagrams: bool,
+    datagrams: u64,
+    reliable: u64,
+    /// Number of the last Refresh datagram sent on this connection.
+    last_refresh: Option<u64>,
+    /// A Refresh was asked of the encoder and has not gone out yet.
+    refresh_pending: bool,
+    /// Datagram packets made while no connection could take them.
+    pub unsent_datagrams: u64,
+}
+
+impl CallState {
+    pub fn new() -> CallState {
+        CallState::default()
+    }
+
+    /// A packet from the encoder, before any connection or between two: kept for the
+    /// replay if a newcomer needs it, else dropped (counted).
+    pub fn offline(&mut self, packet: &[u8], reliable: bool) {
+        if reliable {
+            self.remember(packet);
+        } else {
+            self.made_datagrams = true;
+            self.unsent_datagrams += 1;
+        }
+    }
+
+    fn remember(&mut self, packet: &[u8]) {
+        let kind = packet.first().copied().unwrap_or(0);
+        match kind {
+            HEADER => self.replay.clear(),
+            TEXTURE | RECALIBRATION => self.replay.retain(|p| p.first() != Some(&kind)),
+            _ => return,
+        }
+        self.replay.push(packet.to_vec());
+    }
+
+    /// A new connection: its numbering starts at 0, and it opens with these messages
+    /// (Hello, then the replay). The bool: the receiver joins a call under way and the
+    /// encoder must send a Refresh now.
+    pub fn connected(&mut self) -> (Vec<Message>, bool) {
+        self.datagrams = 0;
+        self.reliable = 0;
+        self.last_refresh = None;
+        let join = self.made_datagrams;
+        let mut m = vec![Message::Hello {
+            version: TRANSPORT_VERSION,
+            join,
+        }];
+        for p in &self.replay {
+            m.push(Message::Packet {
+                datagrams_before: 0,
+                packet: p.clone(),
+            });
+            self.reliable += 1;
+        }
+        self.refresh_pending = join;
+        (m, join)
+    }
+
+    /// How the next packet goes on the connection (`max_datagram`: the connection's
+    /// current limit; a larger packet goes on the stream).
+    pub fn route(&mut self, packet: &[u8], reliable: bool, max_datagram: usize) -> Route {
+        let header = DatagramHeader {
+            number: self.datagrams,
+            reliable_before: self.reliable,
+        };
+        let fits = packet.len() + DatagramHeader::overhead(header.number, header.reliable_before)
+            <= max_datagram;
+        if reliable || !fits {
+            self.remember(packet);
+            self.reliable += 1;
+            if !reliable {
+                self.made_datagrams = true;
+            }
+            return Route::Stream(
+                Message::Packet {
+                    datagrams_before: self.datagrams,
+                    packet: packet.to_vec(),
+                }
+                .encode(),
+            );
+        }
+        self.made_datagrams = true;
+        if packet.first() == Some(&REFRESH) {
+            self.last_refresh = Some(self.datagrams);
+            self.refresh_pending = false;
+        }
+        self.datagrams += 1;
+        Route::Datagram(header.frame(packet))
+    }
+
+    /// Datagrams sent on this connection.
+    pub fn datagrams(&self) -> u64 {
+        self.datagrams
+    }
+
+    pub fn bye(&self) -> Message {
+        Message::Bye {
+            datagrams: self.datagrams,
+        }
+    }
+
+    /// The receiver gave up datagrams `first..first + count`: whether the encoder must
+    /// send a Refresh (not when one went out after them, or is on its way).
+    pub fn lost(&mut self, first: u64, count: u64) -> bool {
+        let last_lost = first.saturating_add(count.saturating_sub(1));
+        let covered = self.last_refresh.is_some_and(|r| r > last_lost);
+        self.wants_refresh(!covered)
+    }
+
+    /// QUIC declared a packet of ours lost (it could not say which): a Refresh unless
+    /// one is on its way.
+    pub fn quic_loss(&mut self) -> bool {
+        self.wants_refresh(true)
+    }
+
+    fn wants_refresh(&mut self, needed: bool) -> bool {
+        if !needed || self.refresh_pending {
+            return false;
+        }
+        self.refresh_pending = true;
+        true
+    }
+}
+
+/// The target rate following the path (SPEC §7.5): a path that cannot carry the rate
+/// queues it, and the round trip grows; then the target goes down (at most every 2 s,
+/// never under `floor`), and back up towards the user's after 10 s without queueing.
+/// Random loss alone is not taken as a sign of a full path (the codec conceals it and
+/// the Refresh repairs it; lowering the rate would not help).
+#[derive(Debug, Clone)]
+pub struct RateFollower {
+    user: f64,
+    floor: f64,
+    current: f64,
+    min_rtt: Option<Duration>,
+    /// Since when the round trip has been inflated.
+    queued_since: Option<Duration>,
+    last_change: Duration,
+}
+
+/// A round trip this much over the least seen (and at least twice it) means a queue.
+pub const QUEUE_DELAY: Duration = Duration::from_millis(150);
+
+impl RateFollower {
+    pub fn new(user_bps: f64, floor_bps: f64) -> RateFollower {
+        RateFollower {
+            user: user_bps,
+            floor: floor_bps.min(user_bps),
+            current: user_bps,
+            min_rtt: None,
+            queued_since: None,
+            last_change: Duration::ZERO,
+        }
+    }
+
+    pub fn target(&self) -> f64 {
+        self.current
+    }
+
+    /// A round-trip sample at `now`: a new target when it changes.
+    pub fn sample(&mut self, rtt: Duration, now: Duration) -> Option<f64> {
+        let min = *self.min_rtt.get_or_insert(rtt);
+        let min = min.min(rtt);
+        self.min_rtt = Some(min);
+        let queued = rtt > min + QUEUE_DELAY && rtt > 2 * min;
+        if queued {
+            let since = *self.queued_since.get_or_insert(now);
+            if now.saturating_sub(since) >= Duration::from_secs(1)
+                && now.saturating_sub(self.last_change) >= Duration::from_secs(2)
+                && self.current > self.floor
+            {
+                return self.change((self.current * 0.7).max(self.floor), now);
+            }
+        } else {
+            self.queued_since = None;
+            if now.saturating_sub(self.last_change) >= Duration::from_secs(10)
+                && self.current < self.user
+            {
+                return self.change((self.current * 1.25).min(self.user), now);
+            }
+        }
+        None
+    }
+
+    fn change(&mut self, to: f64, now: Duration) -> Option<f64> {
+        let to = to.round();
+        self.last_change = now;
+        ((to - self.current).abs() > 0.5).then(|| {
+            self.current = to;
+            to
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn packet(kind: u8, tag: u8) -> Vec<u8> {
+        vec![kind, 1, tag, 0, 0]
+    }
+
+    #[test]
+    fn a_newcomer_gets_the_header_the_current_texture_and_calibration() {
+        let mut c = CallState::new();
+        c.offline(&packet(HEADER, 0), true);
+        c.offline(&packet(TEXTURE, 0), true);
+        c.offline(&packet(0x45, 0), false);
+        c.offline(&packet(RECALIBRATION, 1), true);
+        c.offline(&packet(RECALIBRATION, 2), true);
+        c.offline(&packet(TEXTURE, 2), true);
+        let (messages, join) = c.connected();
+        assert!(join);
+        let replayed: Vec<Vec<u8>> = messages
+            .iter()
+            .filter_map(|m| match m {
+                Message::Packet { packet, .. } => Some(packet.clone()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            replayed,
+            vec![packet(HEADER, 0), packet(RECALIBRATION, 2), packet(TEXTURE, 2)]
+        );
+        assert_eq!(c.unsent_datagrams, 1);
+    }
+
+    #[test]
+    fn a_receiver_there_from_the_start_does_not_join() {
+        let mut c = CallState::new();
+        c.offline(&packet(HEADER, 0), true);
+        let (_, join) = c.connected();
+        assert!(!join);
+    }
+
+    #[test]
+    fn datagrams_are_numbered_after_the_stream_packets_they_follow() {
+        let mut c = CallState::new();
+        c.connected();
+        assert!(matches!(c.route(&packet(HEADER, 0), true, 1200), Route::Stream(_)));
+        let Route::Datagram(d) = c.route(&packet(0x45, 0), false, 1200) else {
+            panic!("a small Parameters packet is a datagram")
+        };
+        let (h, rest) = DatagramHeader::parse(&d).unwrap();
+        assert_eq!((h.number, h.reliable_before), (0, 1));
+        assert_eq!(rest, &packet(0x45, 0)[..]);
+        // Too large for the datagram limit: on the stream.
+        assert!(matches!(c.route(&vec![0x45; 100], false, 50), Route::Stream(_)));
+    }
+
+    #[test]
+    fn one_refresh_answers_each_loss() {
+        let mut c = CallState::new();
+        c.connected();
+        for _ in 0..3 {
+            c.route(&packet(0x45, 0), false, 1200);
+        }
+        assert!(c.lost(1, 1));
+        // Asked already, not yet sent: no second request.
+        assert!(!c.quic_loss());
+        c.route(&packet(REFRESH, 0), false, 1200); // number 3
+        assert!(!c.lost(2, 1), "the Refresh came after it");
+        assert!(c.lost(3, 1), "the Refresh itself was lost");
+    }
+
+    #[test]
+    fn the_rate_follows_a_queue_and_comes_back() {
+        let mut f = RateFollower::new(1000.0, 300.0);
+        let s = Duration::from_secs;
+        let ms = Duration::from_millis;
+        assert_eq!(f.sample(ms(20), s(0)), None);
+        // Random loss or jitter under the queueing threshold: nothing.
+        assert_eq!(f.sample(ms(100), s(1)), None);
+        // A queue for over a second: down.
+        assert_eq!(f.sample(ms(400), s(3)), None);
+        assert_eq!(f.sample(ms(400), s(4)), Some(700.0));
+        assert_eq!(f.sample(ms(400), s(5)), None);
+        assert_eq!(f.sample(ms(400), s(6)), Some(490.0));
+        assert_eq!(f.sample(ms(400), s(8)), Some(343.0));
+        assert_eq!(f.sample(ms(400), s(10)), Some(300.0));
+        assert_eq!(f.sample(ms(400), s(13)), None);
+        // The queue drains; 10 s later the rate climbs back.
+        assert_eq!(f.sample(ms(20), s(15)), None);
+        assert_eq!(f.sample(ms(20), s(21)), Some(375.0));
+        assert_eq!(f.target(), 375.0);
+    }
+}
