@@ -5,6 +5,7 @@
 
 pub mod cli;
 pub mod fake_camera;
+pub mod relay;
 pub mod synth;
 pub mod xvfb;
 

@@ -18,12 +18,23 @@ pub enum Route {
     Stream(Vec<u8>),
 }
 
+/// Packets made before the first connection are kept this long (by when the first
+/// was made): a receiver that answers within it gets the whole stream from frame 0, as
+/// from a file; later, it joins the call under way.
+pub const OFFLINE_BACKLOG: Duration = Duration::from_secs(1);
+
 #[derive(Debug, Default)]
 pub struct CallState {
     /// The stream packets a newcomer needs, in the order they were made.
     replay: Vec<Vec<u8>>,
-    /// Datagram packets were made before this connection (it joins a call under way).
+    /// Everything made before the first connection, while it spans at most
+    /// [`OFFLINE_BACKLOG`]: (packet, reliable).
+    backlog: Vec<(Vec<u8>, bool)>,
+    backlog_since: Option<Duration>,
+    /// Datagram packets were dropped for want of a connection, or a connection came
+    /// before: the next receiver joins a call under way.
     made_datagrams: bool,
+    connections: u64,
     datagrams: u64,
     reliable: u64,
     /// Number of the last Refresh datagram sent on this connection.
@@ -39,15 +50,34 @@ impl CallState {
         CallState::default()
     }
 
-    /// A packet from the encoder, before any connection or between two: kept for the
-    /// replay if a newcomer needs it, else dropped (counted).
-    pub fn offline(&mut self, packet: &[u8], reliable: bool) {
+    /// A packet from the encoder at `now` (any clock), before any connection or between
+    /// two: kept for the first receiver if it comes soon ([`OFFLINE_BACKLOG`]) and for
+    /// the replay a newcomer needs; a datagram packet is dropped (counted) otherwise.
+    pub fn offline(&mut self, packet: &[u8], reliable: bool, now: Duration) {
         if reliable {
             self.remember(packet);
-        } else {
+        }
+        if self.connections == 0 && !self.made_datagrams {
+            let since = *self.backlog_since.get_or_insert(now);
+            if now.saturating_sub(since) <= OFFLINE_BACKLOG {
+                self.backlog.push((packet.to_vec(), reliable));
+                return;
+            }
+            // Too late for the start: the backlog's datagrams are lost.
+            self.made_datagrams = true;
+            self.unsent_datagrams += self.backlog.iter().filter(|(_, r)| !r).count() as u64;
+            self.backlog.clear();
+        }
+        if !reliable {
             self.made_datagrams = true;
             self.unsent_datagrams += 1;
         }
+    }
+
+    /// After [`CallState::connected`] without a join: the packets made before it, to
+    /// send first, in order (through [`CallState::route`]).
+    pub fn take_backlog(&mut self) -> Vec<(Vec<u8>, bool)> {
+        std::mem::take(&mut self.backlog)
     }
 
     fn remember(&mut self, packet: &[u8]) {
@@ -67,11 +97,19 @@ impl CallState {
         self.datagrams = 0;
         self.reliable = 0;
         self.last_refresh = None;
-        let join = self.made_datagrams;
+        // A second connection is a receiver whose state is unknown (restarted): it
+        // joins, whatever was lost.
+        let join = self.made_datagrams || self.connections > 0;
+        self.connections += 1;
         let mut m = vec![Message::Hello {
             version: TRANSPORT_VERSION,
             join,
         }];
+        if !join {
+            // The backlog (the whole stream so far) follows instead of the replay.
+            return (m, false);
+        }
+        self.backlog.clear();
         for p in &self.replay {
             m.push(Message::Packet {
                 datagrams_before: 0,
@@ -230,14 +268,16 @@ mod tests {
     #[test]
     fn a_newcomer_gets_the_header_the_current_texture_and_calibration() {
         let mut c = CallState::new();
-        c.offline(&packet(HEADER, 0), true);
-        c.offline(&packet(TEXTURE, 0), true);
-        c.offline(&packet(0x45, 0), false);
-        c.offline(&packet(RECALIBRATION, 1), true);
-        c.offline(&packet(RECALIBRATION, 2), true);
-        c.offline(&packet(TEXTURE, 2), true);
+        let s = Duration::from_secs;
+        c.offline(&packet(HEADER, 0), true, s(0));
+        c.offline(&packet(TEXTURE, 0), true, s(0));
+        c.offline(&packet(0x45, 0), false, s(2));
+        c.offline(&packet(RECALIBRATION, 1), true, s(3));
+        c.offline(&packet(RECALIBRATION, 2), true, s(4));
+        c.offline(&packet(TEXTURE, 2), true, s(4));
         let (messages, join) = c.connected();
         assert!(join);
+        assert!(c.take_backlog().is_empty());
         let replayed: Vec<Vec<u8>> = messages
             .iter()
             .filter_map(|m| match m {
@@ -253,11 +293,22 @@ mod tests {
     }
 
     #[test]
-    fn a_receiver_there_from_the_start_does_not_join() {
+    fn a_receiver_there_within_a_second_gets_the_whole_stream() {
         let mut c = CallState::new();
-        c.offline(&packet(HEADER, 0), true);
-        let (_, join) = c.connected();
+        let ms = Duration::from_millis;
+        c.offline(&packet(HEADER, 0), true, ms(0));
+        c.offline(&packet(0x45, 1), false, ms(500));
+        let (messages, join) = c.connected();
         assert!(!join);
+        assert_eq!(messages.len(), 1, "only the Hello: the backlog follows");
+        assert_eq!(
+            c.take_backlog(),
+            vec![(packet(HEADER, 0), true), (packet(0x45, 1), false)]
+        );
+        assert_eq!(c.unsent_datagrams, 0);
+        // A second connection (a restarted receiver) joins.
+        let (_, join) = c.connected();
+        assert!(join);
     }
 
     #[test]

@@ -257,9 +257,9 @@ async fn call(
                 Err(e) => return end(false, format!("the sender went away ({e})"), &reassembly),
             },
             datagram = conn.read_datagram() => match datagram {
+                // A datagram may overtake the Hello: it waits for its stream packets.
                 Ok(d) => match DatagramHeader::parse(&d) {
-                    Ok((h, packet)) if greeted => reassembly.datagram(h.number, h.reliable_before, packet, now()),
-                    Ok(_) => {}
+                    Ok((h, packet)) => reassembly.datagram(h.number, h.reliable_before, packet, now()),
                     Err(e) => { let _ = events.send(ListenEvent::Damaged(e.to_string())); }
                 },
                 Err(e) => {

@@ -232,7 +232,7 @@ async fn run(
                         Err(_) => continue 'connect,
                     },
                     message = incoming.recv() => match message {
-                        Some(Outgoing::Packet { data, reliable }) => call.offline(&data, reliable),
+                        Some(Outgoing::Packet { data, reliable }) => call.offline(&data, reliable, start.elapsed()),
                         Some(Outgoing::End) | None => {
                             report.unsent_datagrams = call.unsent_datagrams;
                             report.wire = closed_wire;
@@ -327,6 +327,25 @@ async fn serve(
         }
     }
     send_event(SenderEvent::Connected { addr, peer, join });
+    // A receiver there from the start gets what was made before it answered.
+    for (data, reliable) in call.take_backlog() {
+        report.payload_bytes_after_handshake += data.len() as u64;
+        let limit = conn.max_datagram_size().unwrap_or(0);
+        match call.route(&data, reliable, limit) {
+            Route::Stream(bytes) => {
+                report.stream_packets += 1;
+                if let Err(e) = send.write_all(&bytes).await {
+                    return Ok(dropped(&e));
+                }
+            }
+            Route::Datagram(bytes) => {
+                report.datagrams += 1;
+                if let Err(e) = conn.send_datagram(bytes.into()) {
+                    return Ok(dropped(&e));
+                }
+            }
+        }
+    }
     if join {
         report.refresh_requests += 1;
         send_event(SenderEvent::RefreshWanted {
