@@ -335,7 +335,11 @@ impl Decoder {
     /// frame count are repeated.
     pub fn end_of_input(&mut self) {
         self.input_ended = true;
-        self.stream.end_of_input();
+        // Datagrams sent before still come first (they are parsed as outputs are
+        // pulled): the stream ends after them.
+        if self.datagrams.is_empty() {
+            self.stream.end_of_input();
+        }
     }
 
     /// The next output, or None when more input is needed (or, after `end_of_input`,
@@ -376,6 +380,9 @@ impl Decoder {
             match decode_packet_with(&datagram, &self.config.limits) {
                 Ok(p) => self.stream.push_packet(p)?,
                 Err(e) => self.notice(Notice::Damaged(format!("datagram: {e}"))),
+            }
+            if self.input_ended && self.datagrams.is_empty() {
+                self.stream.end_of_input();
             }
             return Ok(true);
         }

@@ -253,6 +253,10 @@ fn packets_one_by_one_with_some_lost() {
     assert!(full.fatal.is_none(), "{:?}", full.fatal);
     assert!(full.notices.is_empty(), "{:?}", full.notices);
     assert_eq!(full.values, decode_bytes(&encoded.bytes, 4096).values);
+    // The end of input after a batch of packets not yet decoded ends after them.
+    let batch = decode_packets_then_a_batch(encoded.packets.iter().map(|p| p.data.as_slice()), 3);
+    assert!(batch.notices.is_empty(), "{:?}", batch.notices);
+    assert_eq!(batch.values, full.values);
     // Every packet that may travel as a datagram fits the maximum packet size; the
     // ones that must arrive (header, texture) say so.
     for p in &encoded.packets {

@@ -572,7 +572,7 @@ fn call(dir: &Path, k: &Keys, sequence: &Path, bitrate: u32, path: Option<PathCo
 #[test]
 #[ignore = "needs ../shared"]
 fn call_figures_on_shared_sequences() {
-    let Some(seq) = shared_sequence("akiyo_cif.y4m") else {
+    let Some(seq) = shared_sequence("deadline_qcif.y4m") else {
         panic!("needs ../shared (FACECODEC_SHARED)");
     };
     let dir = temp_dir("call", "figures");
@@ -597,9 +597,10 @@ fn call_figures_on_shared_sequences() {
         .unwrap()
         .success());
     let file_psnr = json(&fstats)["face_psnr_db"].as_f64().unwrap();
+    let frames = json(&fstats)["frames"].clone();
     let clean = call(&dir, &k, &seq, 1000, None, "clean");
     println!("file path: face {file_psnr:.3} dB; loss-free call: face {:.3} dB, {} frames", clean.face_psnr, clean.decode["frames"]);
-    assert_eq!(clean.decode["frames"], 300);
+    assert_eq!(clean.decode["frames"], frames);
     assert!((clean.face_psnr - file_psnr).abs() < 1e-9, "the loss-free call decodes as the file");
     let reorder = |loss: f64, seed: u64| PathConfig {
         loss,
@@ -632,7 +633,7 @@ fn call_figures_on_shared_sequences() {
             r.decode["concealed_frames"],
             r.encode["transport"]["refresh_requests"]
         );
-        assert_eq!(r.decode["frames"], 300);
+        assert_eq!(r.decode["frames"], frames);
         if let Some(end) = r.blackout_end {
             // The first frame shown after the blackout whose face is as good as the
             // loss-free call's (within 1 dB) and stays so for 10 frames.

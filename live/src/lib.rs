@@ -26,6 +26,7 @@ pub mod pacing;
 pub mod pixel;
 pub mod playout;
 pub mod queue;
+pub mod view;
 pub mod window;
 
 pub use error::LiveError;

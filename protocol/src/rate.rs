@@ -231,12 +231,17 @@ impl RateController {
         let lambda = (self.log_lambda + 1.0 * error).clamp(-12.0, 16.0).exp();
 
         if self.refresh_wanted {
-            let q = enc.current_q().min(self.config.max_q);
-            let t = enc.trial(x, FrameControl::refresh(q))?;
-            // The open packet is closed first: its bits go out in this slot too.
-            if t.bits + open <= limit - self.history_bits(0) as f64 {
-                return Ok(FrameControl::refresh(q));
+            // The open packet is closed first: its bits go out in this slot too. A
+            // coarser knob makes a smaller Refresh: the first that fits goes.
+            let room = limit - self.history_bits(0) as f64 - open;
+            for q in enc.current_q().min(self.config.max_q)..=self.config.max_q {
+                if enc.trial(x, FrameControl::refresh(q))?.bits <= room {
+                    return Ok(FrameControl::refresh(q));
+                }
             }
+            // The receiver can use no Parameters before the Refresh: skip (a bit a
+            // frame) until the window has room for it.
+            return Ok(FrameControl::skip());
         }
         if let Some(period) = self.config.refresh_seconds {
             let due = self.frames_since_refresh as f64 >= period * self.config.fps;

@@ -137,3 +137,74 @@ fn smooth_trajectory_meets_the_window_at_every_rate() {
 fn jerky_trajectory_meets_the_window_at_every_rate() {
     check_trajectory("jerky", &jerky(600, 30.0, 8, 22));
 }
+
+/// A Refresh asked for (a receiver lost a packet) comes at the first frame the 2-s
+/// window has room for, the frames before it skipped; the window still holds, and the
+/// decoder that lost everything before resumes exactly at it.
+#[test]
+fn a_requested_refresh_comes_within_a_packet_and_keeps_the_window() {
+    for target in [300.0, 1000.0] {
+        requested_refresh(target);
+    }
+}
+
+fn requested_refresh(target: f64) {
+    let model = Model::candide3();
+    let fps = 30.0;
+    let h = Header::new(&model, 176, 144, (30, 1), &Auv::TRACKED);
+    let traj = jerky(600, fps, Auv::TRACKED.len(), 5);
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::for_rate(target, fps)).unwrap();
+    let mut rc = RateController::new(RateConfig::new(target, fps));
+    let mut slot_bits = Vec::new();
+    let mut refresh_at = Vec::new();
+    let mut packets = Vec::new();
+    for (n, x) in traj.iter().enumerate() {
+        if n == 200 || n == 203 || n == 400 {
+            rc.request_refresh();
+        }
+        rc.encode(&mut enc, x).unwrap();
+        let out = enc.take_packets();
+        for p in &out {
+            if let Packet::Refresh(r) = p {
+                refresh_at.push(r.frame_index);
+            }
+        }
+        slot_bits.push(out.iter().map(|p| p.to_bytes().unwrap().len() as u64 * 8).sum::<u64>());
+        packets.extend(out);
+    }
+    // One Refresh per request (the second came before the first went), soon after it.
+    // The wait is for room in the window: at most about one packet interval (older
+    // packets leave the window as the frames skip).
+    let wait = PacketConfig::for_rate(target, fps).frames_per_packet as u64 + 10;
+    let asked: Vec<u64> = refresh_at
+        .iter()
+        .copied()
+        .filter(|&f| (200..200 + wait).contains(&f) || (400..400 + wait).contains(&f))
+        .collect();
+    assert_eq!(asked.len(), 2, "{target} bit/s: refreshes at {refresh_at:?}");
+    let limit = 1.10 * target * 2.0;
+    let worst = slot_bits.windows(60).map(|w| w.iter().sum::<u64>()).max().unwrap();
+    assert!(worst as f64 <= limit, "{worst} bits in a 2-s window > {limit}");
+    assert_eq!(rc.report().window_violations, 0);
+    // A decoder that lost every packet before the first requested Refresh is right
+    // from it on.
+    let mut dec = ParameterDecoder::new(&h, &model).unwrap();
+    let mut full = ParameterDecoder::new(&h, &model).unwrap();
+    let all: Vec<DecoderEvent> = packets.iter().flat_map(|p| full.push_packet(p)).collect();
+    let from = packets
+        .iter()
+        .position(|p| matches!(p, Packet::Refresh(r) if r.frame_index == asked[0]))
+        .unwrap();
+    let after: Vec<DecoderEvent> = packets[from..].iter().flat_map(|p| dec.push_packet(p)).collect();
+    let frames = |events: &[DecoderEvent]| -> Vec<(u64, Vec<f32>)> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                DecoderEvent::Frame { index, values, .. } if *index >= asked[0] => Some((*index, values.clone())),
+                _ => None,
+            })
+            .collect()
+    };
+    assert!(!frames(&all).is_empty());
+    assert_eq!(frames(&after), frames(&all));
+}

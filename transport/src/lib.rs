@@ -12,6 +12,7 @@
 //! are the edges, each a thread running quinn.
 
 pub mod call;
+mod duplex;
 mod error;
 mod identity;
 mod listen;
@@ -21,6 +22,7 @@ mod send;
 mod verify;
 pub mod wire;
 
+pub use duplex::{CallPeer, PeerOptions, Role};
 pub use error::TransportError;
 pub use identity::{Fingerprint, Identity};
 pub use listen::{CallSummary, ListenEvent, ListenOptions, Listener, DEFAULT_REORDER_WINDOW};

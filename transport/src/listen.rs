@@ -170,7 +170,7 @@ async fn serve(
             conn.close(1u32.into(), b"no certificate");
             continue;
         };
-        let summary = call(&conn, peer, &options, &events, now).await;
+        let summary = inbound(&conn, peer, options.reorder_window, &events, now, true).await;
         let _ = events.send(ListenEvent::CallEnded(summary));
         if !options.keep_listening {
             break;
@@ -181,16 +181,19 @@ async fn serve(
     Ok(())
 }
 
-/// One call: until the sender's goodbye is complete, or the connection ends.
-async fn call(
+/// One call's incoming media: until the sender's goodbye is complete (then our side of
+/// its stream is finished, and with `close` the connection closed), or the connection
+/// ends.
+pub(crate) async fn inbound(
     conn: &quinn::Connection,
     peer: Fingerprint,
-    options: &ListenOptions,
+    reorder_window: Duration,
     events: &crossbeam_channel::Sender<ListenEvent>,
     now: fn() -> Duration,
+    close: bool,
 ) -> CallSummary {
     let started = Instant::now();
-    let mut reassembly = Reassembly::new(options.reorder_window);
+    let mut reassembly = Reassembly::new(reorder_window);
     let end = |clean: bool, why: String, r: &Reassembly| CallSummary {
         clean,
         why,
@@ -273,7 +276,11 @@ async fn call(
         deliver(&mut reassembly, events, &mut send, now).await;
         if reassembly.is_complete() {
             let _ = send.finish();
-            conn.close(0u32.into(), b"got it all");
+            if close {
+                // Wait (briefly) for the finish to reach the sender before closing.
+                let _ = tokio::time::timeout(Duration::from_millis(500), send.stopped()).await;
+                conn.close(0u32.into(), b"got it all");
+            }
             return end(true, "the call ended".into(), &reassembly);
         }
     }

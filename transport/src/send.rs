@@ -85,7 +85,7 @@ pub struct SendReport {
     pub payload_bytes_after_handshake: u64,
 }
 
-enum Outgoing {
+pub(crate) enum Outgoing {
     Packet { data: Vec<u8>, reliable: bool },
     End,
 }
@@ -163,7 +163,7 @@ pub(crate) fn resolve(addr: &str) -> Result<SocketAddr, TransportError> {
         .ok_or_else(|| err("the name resolves to no address".into()))
 }
 
-fn seen_fingerprint(seen: &Seen) -> Option<Fingerprint> {
+pub(crate) fn seen_fingerprint(seen: &Seen) -> Option<Fingerprint> {
     seen.lock().ok().and_then(|s| *s)
 }
 
@@ -202,51 +202,28 @@ async fn run(
     loop {
         // Connect, retrying; the encoder's packets meanwhile feed the replay.
         let deadline = (report.connections == 0).then(|| start + options.connect_timeout);
-        let conn = 'connect: loop {
-            if deadline.is_some_and(|d| Instant::now() >= d) {
+        let attempt = Attempt {
+            endpoint: &endpoint,
+            client: &client,
+            addr,
+            addr_text: &addr_text,
+            seen: &seen,
+            expected: options.peer,
+            ours: options.identity.fingerprint(),
+            deadline,
+            connect_timeout: options.connect_timeout,
+            start,
+        };
+        let Some(conn) = attempt.run(&mut call, &mut incoming).await? else {
+            report.unsent_datagrams = call.unsent_datagrams;
+            report.wire = closed_wire;
+            if report.connections == 0 {
                 return Err(TransportError::ConnectTimeout {
                     addr: addr_text,
-                    seconds: options.connect_timeout.as_secs_f64(),
+                    seconds: start.elapsed().as_secs_f64(),
                 });
             }
-            let connecting = endpoint
-                .connect_with(client.clone(), addr, "facecodec")
-                .map_err(|e| TransportError::Connection {
-                    addr: addr_text.clone(),
-                    why: e.to_string(),
-                })?;
-            let attempt = tokio::time::timeout(ATTEMPT, connecting);
-            tokio::pin!(attempt);
-            loop {
-                tokio::select! {
-                    result = &mut attempt => match result {
-                        Ok(Ok(conn)) => break 'connect conn,
-                        Ok(Err(e)) => {
-                            if let Some(refusal) = refusal(&e, &seen, &options, &addr_text) {
-                                return Err(refusal);
-                            }
-                            // Nothing there yet (or it went away): try again shortly.
-                            tokio::time::sleep(Duration::from_millis(100)).await;
-                            continue 'connect;
-                        }
-                        Err(_) => continue 'connect,
-                    },
-                    message = incoming.recv() => match message {
-                        Some(Outgoing::Packet { data, reliable }) => call.offline(&data, reliable, start.elapsed()),
-                        Some(Outgoing::End) | None => {
-                            report.unsent_datagrams = call.unsent_datagrams;
-                            report.wire = closed_wire;
-                            if report.connections == 0 {
-                                return Err(TransportError::ConnectTimeout {
-                                    addr: addr_text,
-                                    seconds: start.elapsed().as_secs_f64(),
-                                });
-                            }
-                            return Ok(report);
-                        }
-                    },
-                }
-            }
+            return Ok(report);
         };
         report.connections += 1;
         report
@@ -255,6 +232,7 @@ async fn run(
         let peer = seen_fingerprint(&seen).unwrap_or(options.peer);
         match serve(&conn, &mut call, &mut incoming, &mut follower, &mut report, &mut handshake_mark, &closed_wire, &send_event, peer, options.identity.fingerprint()).await {
             Ok(Served::Ended) => {
+                conn.close(0u32.into(), b"end of call");
                 closed_wire.add(&WireCounts::of(&conn.stats()));
                 report.wire = closed_wire;
                 report.quic_lost_packets += conn.stats().path.lost_packets;
@@ -273,36 +251,95 @@ async fn run(
     }
 }
 
-enum Served {
+pub(crate) enum Served {
     Ended,
     Dropped(String),
 }
 
-/// The refusal a failed handshake means, if it was one (no retry then).
-fn refusal(
-    e: &quinn::ConnectionError,
-    seen: &Seen,
-    options: &SendOptions,
-    addr: &str,
-) -> Option<TransportError> {
-    if !is_tls_refusal(e) {
-        return None;
+/// Connecting to a listener, retrying until it answers or the deadline passes; the
+/// encoder's packets meanwhile go to the call's backlog and replay.
+pub(crate) struct Attempt<'a> {
+    pub endpoint: &'a quinn::Endpoint,
+    pub client: &'a quinn::ClientConfig,
+    pub addr: SocketAddr,
+    pub addr_text: &'a str,
+    pub seen: &'a Seen,
+    pub expected: Fingerprint,
+    pub ours: Fingerprint,
+    pub deadline: Option<Instant>,
+    pub connect_timeout: Duration,
+    pub start: Instant,
+}
+
+impl Attempt<'_> {
+    /// The connection, or None when the encoder ended first.
+    pub(crate) async fn run(
+        &self,
+        call: &mut CallState,
+        incoming: &mut mpsc::UnboundedReceiver<Outgoing>,
+    ) -> Result<Option<quinn::Connection>, TransportError> {
+        loop {
+            if self.deadline.is_some_and(|d| Instant::now() >= d) {
+                return Err(TransportError::ConnectTimeout {
+                    addr: self.addr_text.to_string(),
+                    seconds: self.connect_timeout.as_secs_f64(),
+                });
+            }
+            let connecting = self
+                .endpoint
+                .connect_with(self.client.clone(), self.addr, "facecodec")
+                .map_err(|e| TransportError::Connection {
+                    addr: self.addr_text.to_string(),
+                    why: e.to_string(),
+                })?;
+            let attempt = tokio::time::timeout(ATTEMPT, connecting);
+            tokio::pin!(attempt);
+            loop {
+                tokio::select! {
+                    result = &mut attempt => match result {
+                        Ok(Ok(conn)) => return Ok(Some(conn)),
+                        Ok(Err(e)) => {
+                            if let Some(refusal) = self.refusal(&e) {
+                                return Err(refusal);
+                            }
+                            // Nothing there yet (or it went away): try again shortly.
+                            tokio::time::sleep(Duration::from_millis(100)).await;
+                            break;
+                        }
+                        Err(_) => break,
+                    },
+                    message = incoming.recv() => match message {
+                        Some(Outgoing::Packet { data, reliable }) => {
+                            call.offline(&data, reliable, self.start.elapsed())
+                        }
+                        Some(Outgoing::End) | None => return Ok(None),
+                    },
+                }
+            }
+        }
     }
-    match seen_fingerprint(seen) {
-        Some(got) if got != options.peer => Some(TransportError::WrongPeer {
-            addr: addr.to_string(),
-            got,
-            expected: options.peer,
-        }),
-        _ => Some(TransportError::NotAllowed {
-            addr: addr.to_string(),
-            ours: options.identity.fingerprint(),
-        }),
+
+    /// The refusal a failed handshake means, if it was one (no retry then).
+    fn refusal(&self, e: &quinn::ConnectionError) -> Option<TransportError> {
+        if !is_tls_refusal(e) {
+            return None;
+        }
+        match seen_fingerprint(self.seen) {
+            Some(got) if got != self.expected => Some(TransportError::WrongPeer {
+                addr: self.addr_text.to_string(),
+                got,
+                expected: self.expected,
+            }),
+            _ => Some(TransportError::NotAllowed {
+                addr: self.addr_text.to_string(),
+                ours: self.ours,
+            }),
+        }
     }
 }
 
 #[allow(clippy::too_many_arguments)]
-async fn serve(
+pub(crate) async fn serve(
     conn: &quinn::Connection,
     call: &mut CallState,
     incoming: &mut mpsc::UnboundedReceiver<Outgoing>,
@@ -387,10 +424,13 @@ async fn serve(
                 Some(Outgoing::End) | None => {
                     let _ = send.write_all(&call.bye().encode()).await;
                     let _ = send.finish();
-                    // The receiver closes once it has everything (or gives up the rest).
-                    let _ = tokio::time::timeout(GOODBYE_WAIT, conn.closed()).await;
+                    // The receiver ends its side of the stream once it has everything
+                    // (or gave up the rest); a one-way receiver then closes.
+                    let _ = tokio::time::timeout(GOODBYE_WAIT, async {
+                        while let Ok(Some(_)) = recv.read(&mut buf).await {}
+                    })
+                    .await;
                     finish_report(report, handshake_mark, closed_wire, conn);
-                    conn.close(0u32.into(), b"end of call");
                     return Ok(Served::Ended);
                 }
             },

@@ -94,6 +94,31 @@ pub fn decode_packets<'a>(packets: impl IntoIterator<Item = &'a [u8]>) -> Decode
     )
 }
 
+/// As [`decode_packets`], but the first `first` packets are decoded, then the rest are
+/// sent and the input ended before any more output is pulled (a transport that hands
+/// over a batch and then the call's end).
+pub fn decode_packets_then_a_batch<'a>(
+    packets: impl IntoIterator<Item = &'a [u8]>,
+    first: usize,
+) -> Decoded {
+    let mut decoder = Decoder::for_packets(Model::candide3());
+    let mut d = Decoded::default();
+    for (k, p) in packets.into_iter().enumerate() {
+        decoder.send_packet(p);
+        if k < first {
+            if let Err(e) = pump(&mut decoder, &mut d) {
+                d.fatal = Some(e);
+                return d;
+            }
+        }
+    }
+    decoder.end_of_input();
+    if let Err(e) = pump(&mut decoder, &mut d) {
+        d.fatal = Some(e);
+    }
+    d
+}
+
 fn decode<'a>(
     mut decoder: Decoder,
     inputs: impl IntoIterator<Item = &'a [u8]>,

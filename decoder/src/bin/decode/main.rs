@@ -6,7 +6,6 @@ mod args;
 mod input;
 mod reference;
 mod stats;
-mod view;
 
 use args::Args;
 use clap::Parser;
@@ -20,7 +19,7 @@ use reference::Reference;
 use stats::{summary_line, CallStats, DecodeStats};
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
-use view::View;
+use facecodec_live::view::View;
 
 fn main() {
     let args = Args::parse();
@@ -311,7 +310,7 @@ fn decode(
             // The window opens with the header, before any output is written: a display
             // that cannot be used fails before -o has anything.
             if let (true, None, Some(format)) = (args.view, &view, sinks.format) {
-                let mut v = View::new(format.width, format.height, format.fps_f64(), format.siting);
+                let mut v = View::new("facecodec decode", format.width, format.height, format.fps_f64(), format.siting);
                 v.open().map_err(|e| e.to_string())?;
                 view = Some(v);
             }

@@ -5,6 +5,7 @@
 
 mod args;
 mod capture;
+mod follow;
 mod output;
 mod report;
 
@@ -22,7 +23,8 @@ use facecodec_live::modes::ModeRequest;
 use facecodec_live::window::PreviewWindow;
 use facecodec_live::{interrupt, PixelFormat};
 use facecodec_video::{parse_rate, parse_size, RawOptions};
-use facecodec_transport::{CallSender, SendOptions, SendReport, SenderEvent};
+use facecodec_transport::{CallSender, SendOptions, SendReport};
+use follow::{follow_the_call, CALL_MIN_BITRATE_BPS};
 use output::{Destination, OutputThread, Sent};
 use report::{summary, Overlay};
 use std::collections::BTreeMap;
@@ -298,7 +300,7 @@ fn run(args: &Args) -> Result<(), Failure> {
         };
         attempt!('frames, sent);
         if let Some(events) = &call_events {
-            if !follow_the_call(&mut encoder, events, args.common.quiet) {
+            if !follow_the_call(&mut encoder, events, "encode", args.common.quiet) {
                 // The call stopped for good: finish() says why.
                 break 'frames;
             }
@@ -535,47 +537,6 @@ fn run(args: &Args) -> Result<(), Failure> {
         ))),
         None => Ok(()),
     }
-}
-
-/// The lowest target a call's path may push the rate to (the design range's floor).
-const CALL_MIN_BITRATE_BPS: f64 = 300.0;
-
-/// What the call asks of the encoder (a Refresh after a loss, a packet size, a rate);
-/// false once the call has stopped for good.
-fn follow_the_call(
-    encoder: &mut Encoder,
-    events: &crossbeam_channel::Receiver<SenderEvent>,
-    quiet: bool,
-) -> bool {
-    while let Ok(event) = events.try_recv() {
-        match event {
-            SenderEvent::RefreshWanted { .. } => encoder.request_refresh(),
-            SenderEvent::MaxPacketBytes(n) => {
-                // Never above the file stream's: a call sends what a file would.
-                encoder.set_max_packet_bytes(n.min(facecodec_encoder::DEFAULT_MAX_PACKET_BYTES))
-            }
-            SenderEvent::Bitrate(b) => {
-                encoder.set_bitrate(b);
-                if !quiet {
-                    eprintln!("encode: the path's round trip changed: target now {b:.0} bit/s");
-                }
-            }
-            SenderEvent::Connected { addr, peer, join } => {
-                if !quiet {
-                    eprintln!(
-                        "encode: connected to {addr} (receiver {peer}){}",
-                        if join { ", which joins the call under way" } else { "" }
-                    );
-                }
-            }
-            SenderEvent::Disconnected { why } => {
-                eprintln!("encode: the connection dropped ({why}); reconnecting");
-            }
-            SenderEvent::Stopped { .. } => return false,
-            _ => {}
-        }
-    }
-    true
 }
 
 /// The call in one line: what went over the network.

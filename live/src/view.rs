@@ -1,12 +1,12 @@
-//! `decode --view`: decoded frames shown at their presentation times
-//! ([`facecodec_live::playout`]), with the measured bit rate, frame rate and latency in
-//! the title.
+//! A window of decoded frames (`decode --view`, `call --view`): each shown at its
+//! presentation time ([`crate::playout`]), with the measured bit rate, frame rate and
+//! latency in the title.
 
+use crate::latency::LatencyMeter;
+use crate::playout::Playout;
+use crate::window::PreviewWindow;
+use crate::{monotonic_now, LiveError};
 use candide::{ChromaSiting, Frame};
-use facecodec_live::latency::LatencyMeter;
-use facecodec_live::playout::Playout;
-use facecodec_live::window::PreviewWindow;
-use facecodec_live::{monotonic_now, LiveError};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -15,6 +15,7 @@ use std::time::Duration;
 const MAX_WAITING_SECONDS: f64 = 2.0;
 
 pub struct View {
+    name: &'static str,
     window: Option<PreviewWindow>,
     playout: Playout,
     waiting: VecDeque<(u64, Frame, Duration, Duration)>,
@@ -30,8 +31,10 @@ pub struct View {
 }
 
 impl View {
-    pub fn new(width: usize, height: usize, fps: f64, siting: ChromaSiting) -> View {
+    /// `name`: the window's title before the figures ("facecodec decode").
+    pub fn new(name: &'static str, width: usize, height: usize, fps: f64, siting: ChromaSiting) -> View {
         View {
+            name,
             window: None,
             playout: Playout::new(fps),
             waiting: VecDeque::new(),
@@ -49,11 +52,7 @@ impl View {
     /// Opens the window (once).
     pub fn open(&mut self) -> Result<(), LiveError> {
         if self.window.is_none() {
-            self.window = Some(PreviewWindow::open(
-                "facecodec decode",
-                self.size.0,
-                self.size.1,
-            )?);
+            self.window = Some(PreviewWindow::open(self.name, self.size.0, self.size.1)?);
         }
         Ok(())
     }
@@ -144,7 +143,8 @@ impl View {
         }
         let bits: usize = self.arrivals.iter().map(|(_, b)| b * 8).sum();
         format!(
-            "facecodec decode: frame {index}, {:.0} bit/s, {} fps, latency {:.0} ms",
+            "{}: frame {index}, {:.0} bit/s, {} fps, latency {:.0} ms",
+            self.name,
             bits as f64 / span.as_secs_f64(),
             self.shown_times.len(),
             latency.as_secs_f64() * 1000.0
