@@ -231,7 +231,8 @@ impl IdentityArgs {
 
 /// Parses a fingerprint option (`--peer`, `--allow`).
 pub fn fingerprint(text: &str) -> Result<facecodec_transport::Fingerprint, String> {
-    text.parse().map_err(|e: facecodec_transport::TransportError| e.to_string())
+    text.parse()
+        .map_err(|e: facecodec_transport::TransportError| e.to_string())
 }
 
 #[cfg(test)]

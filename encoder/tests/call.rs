@@ -162,7 +162,9 @@ fn fingerprints_are_made_once_and_printed_as_sha256_hex() {
     let key = dir.join("me.key");
     let a = fingerprint(Path::new(ENCODE), &key);
     assert!(a.starts_with("sha256:") && a.len() == 71, "{a}");
-    assert!(a[7..].bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)));
+    assert!(a[7..]
+        .bytes()
+        .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)));
     use std::os::unix::fs::PermissionsExt;
     let mode = std::fs::metadata(&key).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode, 0o600);
@@ -209,11 +211,22 @@ fn a_call_on_loopback_decodes_exactly_what_the_file_path_decodes() {
     let mut r = Receiver::start(
         &k.receiver,
         &[&k.sender_fp],
-        &["-o", out.to_str().unwrap(), "--stats", stats.to_str().unwrap()],
+        &[
+            "-o",
+            out.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
     );
     let e_stats = dir.join("e.json");
     let o = run_bounded(
-        send(&clip(), r.addr, &k.receiver_fp, &k.sender, &["--stats", e_stats.to_str().unwrap()]),
+        send(
+            &clip(),
+            r.addr,
+            &k.receiver_fp,
+            &k.sender,
+            &["--stats", e_stats.to_str().unwrap()],
+        ),
         Duration::from_secs(30),
         "encode --send did not end",
     );
@@ -254,11 +267,7 @@ fn refused_peers_hear_why_and_the_receiver_keeps_listening() {
     let stranger = dir.join("stranger.key");
     let stranger_fp = fingerprint(Path::new(ENCODE), &stranger);
     let out = dir.join("call.y4m");
-    let mut r = Receiver::start(
-        &k.receiver,
-        &[&k.sender_fp],
-        &["-o", out.to_str().unwrap()],
-    );
+    let mut r = Receiver::start(&k.receiver, &[&k.sender_fp], &["-o", out.to_str().unwrap()]);
     // An unknown sender: refused at once, no retry; the receiver names it.
     let start = Instant::now();
     let o = run_bounded(
@@ -268,12 +277,21 @@ fn refused_peers_hear_why_and_the_receiver_keeps_listening() {
     );
     let e = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(1), "{e}");
-    assert!(start.elapsed() < Duration::from_secs(8), "no retry: {:?}", start.elapsed());
-    assert!(e.contains("refused this sender") && e.contains(&stranger_fp), "{e}");
+    assert!(
+        start.elapsed() < Duration::from_secs(8),
+        "no retry: {:?}",
+        start.elapsed()
+    );
+    assert!(
+        e.contains("refused this sender") && e.contains(&stranger_fp),
+        "{e}"
+    );
     std::thread::sleep(Duration::from_millis(300));
     let log = r.log();
     assert!(
-        log.contains("refused a sender") && log.contains(&stranger_fp) && log.contains("still listening"),
+        log.contains("refused a sender")
+            && log.contains(&stranger_fp)
+            && log.contains("still listening"),
         "{log}"
     );
     // A sender that expects another receiver: it refuses the receiver's certificate.
@@ -288,7 +306,10 @@ fn refused_peers_hear_why_and_the_receiver_keeps_listening() {
         e.contains(&k.receiver_fp) && e.contains(&format!("not the expected {stranger_fp}")),
         "{e}"
     );
-    assert!(r.child.try_wait().unwrap().is_none(), "the receiver must keep listening");
+    assert!(
+        r.child.try_wait().unwrap().is_none(),
+        "the receiver must keep listening"
+    );
     // The right sender still gets in.
     let o = run_bounded(
         send(&clip(), r.addr, &k.receiver_fp, &k.sender, &["-q"]),
@@ -309,7 +330,12 @@ fn a_lossy_reordering_path_is_concealed_and_repaired() {
     let mut r = Receiver::start(
         &k.receiver,
         &[&k.sender_fp],
-        &["-o", out.to_str().unwrap(), "--stats", stats.to_str().unwrap()],
+        &[
+            "-o",
+            out.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
     );
     let relay = Relay::start(
         r.addr,
@@ -330,7 +356,12 @@ fn a_lossy_reordering_path_is_concealed_and_repaired() {
             relay.addr,
             &k.receiver_fp,
             &k.sender,
-            &["--packet-interval", "0.05", "--stats", e_stats.to_str().unwrap()],
+            &[
+                "--packet-interval",
+                "0.05",
+                "--stats",
+                e_stats.to_str().unwrap(),
+            ],
         ),
         Duration::from_secs(40),
         "encode over the lossy path did not end",
@@ -341,11 +372,17 @@ fn a_lossy_reordering_path_is_concealed_and_repaired() {
     // Every frame is output, whatever was lost.
     assert_eq!(d["frames"], 30, "{}", r.log());
     let relayed = relay.stats();
-    assert!(relayed.forward_dropped > 0 && relayed.reordered > 0, "{relayed:?}");
+    assert!(
+        relayed.forward_dropped > 0 && relayed.reordered > 0,
+        "{relayed:?}"
+    );
     let e = json(&e_stats);
     let lost = d["call"]["lost_datagrams"].as_u64().unwrap();
     if lost > 0 {
-        assert!(e["transport"]["refresh_requests"].as_u64().unwrap() > 0, "{e}");
+        assert!(
+            e["transport"]["refresh_requests"].as_u64().unwrap() > 0,
+            "{e}"
+        );
         assert!(d["concealed_frames"].as_u64().unwrap() > 0, "{d}");
     }
 }
@@ -407,7 +444,10 @@ fn a_receiver_that_starts_late_picks_the_call_up() {
     // From the join on, every frame up to the end of the call.
     assert_eq!(d["frames"].as_u64().unwrap(), 90 - first, "{d}");
     let join_time = d["call"]["connect_to_first_frame_s"].as_f64().unwrap();
-    assert!(join_time < 1.0, "the face within 1 s of connecting: {join_time} s");
+    assert!(
+        join_time < 1.0,
+        "the face within 1 s of connecting: {join_time} s"
+    );
     assert!(log.contains("under way"), "{log}");
 }
 
@@ -418,7 +458,11 @@ fn network_errors_are_one_clear_line() {
     // A port in use.
     let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let o = Command::new(decode_bin())
-        .args(["--listen", &taken.local_addr().unwrap().to_string(), "--key"])
+        .args([
+            "--listen",
+            &taken.local_addr().unwrap().to_string(),
+            "--key",
+        ])
         .arg(&k.receiver)
         .args(["--allow", &k.sender_fp])
         .output()
@@ -438,17 +482,33 @@ fn network_errors_are_one_clear_line() {
     let closed = taken.local_addr().unwrap();
     let start = Instant::now();
     let o = run_bounded(
-        send(&clip(), closed, &k.receiver_fp, &k.sender, &["--connect-timeout", "1"]),
+        send(
+            &clip(),
+            closed,
+            &k.receiver_fp,
+            &k.sender,
+            &["--connect-timeout", "1"],
+        ),
         Duration::from_secs(20),
         "encode to nobody did not stop",
     );
     let e = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(e.contains("no receiver answered"), "{e}");
-    assert!(start.elapsed() < Duration::from_secs(10), "{:?}", start.elapsed());
+    assert!(
+        start.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        start.elapsed()
+    );
     // A host that does not resolve.
     let o = Command::new(ENCODE)
-        .args([&clip(), "--send", "no-such-host.invalid:4433", "--peer", &k.receiver_fp])
+        .args([
+            &clip(),
+            "--send",
+            "no-such-host.invalid:4433",
+            "--peer",
+            &k.receiver_fp,
+        ])
         .arg("--key")
         .arg(&k.sender)
         .output()
@@ -523,7 +583,14 @@ struct Run {
 }
 
 /// One call of `sequence` at `bitrate` through a relay with `path` (None: direct).
-fn call(dir: &Path, k: &Keys, sequence: &Path, bitrate: u32, path: Option<PathConfig>, name: &str) -> Run {
+fn call(
+    dir: &Path,
+    k: &Keys,
+    sequence: &Path,
+    bitrate: u32,
+    path: Option<PathConfig>,
+    name: &str,
+) -> Run {
     let out = dir.join(format!("{name}.y4m"));
     let d_stats = dir.join(format!("{name}.d.json"));
     let e_stats = dir.join(format!("{name}.e.json"));
@@ -537,8 +604,8 @@ fn call(dir: &Path, k: &Keys, sequence: &Path, bitrate: u32, path: Option<PathCo
             out.to_str().unwrap(),
             "--stats",
             d_stats.to_str().unwrap(),
-            "--reference",
-            sequence.to_str().unwrap(),
+            // No --reference: measuring each frame as it comes would delay the output
+            // being timed; the quality is measured afterwards.
             "--timing",
             timing.to_str().unwrap(),
         ],
@@ -550,15 +617,23 @@ fn call(dir: &Path, k: &Keys, sequence: &Path, bitrate: u32, path: Option<PathCo
         .args(["--bitrate", &bitrate.to_string(), "--send", &to.to_string()])
         .args(["--peer", &k.receiver_fp, "--key"])
         .arg(&k.sender)
-        .args(["--stats", e_stats.to_str().unwrap(), "--timing", e_timing.to_str().unwrap(), "-q"]);
+        .args([
+            "--stats",
+            e_stats.to_str().unwrap(),
+            "--timing",
+            e_timing.to_str().unwrap(),
+            "-q",
+        ]);
     let o = run_bounded(c, Duration::from_secs(180), "encode did not end");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     r.wait(Duration::from_secs(120));
     let decode = json(&d_stats);
     let blackout_end = relay.as_ref().and_then(|x| x.blackout_ends_monotonic());
+    let per_frame = per_frame_face_psnr(&out, sequence);
+    let faces: Vec<f64> = per_frame.iter().filter_map(|(_, p)| *p).collect();
     Run {
-        face_psnr: decode["face_psnr_db"].as_f64().unwrap(),
-        per_frame: per_frame_face_psnr(&out, sequence),
+        face_psnr: faces.iter().sum::<f64>() / faces.len().max(1) as f64,
+        per_frame,
         shown: shown_times(&timing),
         blackout_end,
         decode,
@@ -587,9 +662,12 @@ fn call_figures_on_shared_sequences() {
         .unwrap()
         .success());
     let fstats = dir.join("file.json");
+    let file_video = dir.join("file.y4m");
     assert!(Command::new(decode_bin())
         .arg(&stream)
-        .args(["-o", "/dev/null", "-q", "--reference"])
+        .arg("-o")
+        .arg(&file_video)
+        .args(["-q", "--reference"])
         .arg(&seq)
         .arg("--stats")
         .arg(&fstats)
@@ -599,9 +677,20 @@ fn call_figures_on_shared_sequences() {
     let file_psnr = json(&fstats)["face_psnr_db"].as_f64().unwrap();
     let frames = json(&fstats)["frames"].clone();
     let clean = call(&dir, &k, &seq, 1000, None, "clean");
-    println!("file path: face {file_psnr:.3} dB; loss-free call: face {:.3} dB, {} frames", clean.face_psnr, clean.decode["frames"]);
+    println!(
+        "file path: face {file_psnr:.3} dB; loss-free call: face {:.3} dB, {} frames",
+        clean.face_psnr, clean.decode["frames"]
+    );
     assert_eq!(clean.decode["frames"], frames);
-    assert!((clean.face_psnr - file_psnr).abs() < 1e-9, "the loss-free call decodes as the file");
+    assert!(
+        std::fs::read(dir.join("clean.y4m")).unwrap() == std::fs::read(&file_video).unwrap(),
+        "the loss-free call decodes to the file path's video"
+    );
+    assert!(
+        (clean.face_psnr - file_psnr).abs() < 1e-6,
+        "{} {file_psnr}",
+        clean.face_psnr
+    );
     let reorder = |loss: f64, seed: u64| PathConfig {
         loss,
         reorder: 0.1,
@@ -641,7 +730,8 @@ fn call_figures_on_shared_sequences() {
                 (Some(a), Some(b)) => a > b - 1.0,
                 _ => true,
             };
-            let shown_after: Vec<&(u64, Duration)> = r.shown.iter().filter(|(_, t)| *t >= end).collect();
+            let shown_after: Vec<&(u64, Duration)> =
+                r.shown.iter().filter(|(_, t)| *t >= end).collect();
             let right = shown_after.iter().find(|(i, _)| {
                 let i = *i as usize;
                 (i..(i + 10).min(r.per_frame.len())).all(good)
@@ -660,9 +750,15 @@ fn call_figures_on_shared_sequences() {
         let t = &r.encode["transport"];
         let s = t["seconds_after_handshake"].as_f64().unwrap();
         let sent = t["wire_after_handshake"]["bytes_sent"].as_f64().unwrap();
-        let got = t["wire_after_handshake"]["bytes_received"].as_f64().unwrap();
-        let udp = t["wire_after_handshake"]["datagrams_sent"].as_f64().unwrap();
-        let udp_back = t["wire_after_handshake"]["datagrams_received"].as_f64().unwrap();
+        let got = t["wire_after_handshake"]["bytes_received"]
+            .as_f64()
+            .unwrap();
+        let udp = t["wire_after_handshake"]["datagrams_sent"]
+            .as_f64()
+            .unwrap();
+        let udp_back = t["wire_after_handshake"]["datagrams_received"]
+            .as_f64()
+            .unwrap();
         let payload = t["payload_bytes_after_handshake"].as_f64().unwrap();
         let packets = t["datagrams"].as_f64().unwrap() + t["stream_packets"].as_f64().unwrap();
         let texture = r.encode["texture_bytes"].as_f64().unwrap();
@@ -680,14 +776,51 @@ fn call_figures_on_shared_sequences() {
             udp * 28.0 * 8.0 / s,
             udp_back * 28.0 * 8.0 / s,
         );
-        assert!(overhead <= allowed, "{rate} bit/s: overhead {overhead:.0} over {allowed:.0}");
+        assert!(
+            overhead <= allowed,
+            "{rate} bit/s: overhead {overhead:.0} over {allowed:.0}"
+        );
     }
-    // Latency (capture to written) and CPU, loss-free.
+    // Latency, capture (encode --timing) to written (decode --timing), loss-free.
+    let captured: std::collections::HashMap<u64, Duration> =
+        std::fs::read_to_string(dir.join("clean.etiming.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .filter_map(|l| {
+                let mut f = l.split(',');
+                Some((
+                    f.next()?.parse().ok()?,
+                    Duration::from_nanos(f.next()?.parse().ok()?),
+                ))
+            })
+            .collect();
+    let mut lat: Vec<f64> = clean
+        .shown
+        .iter()
+        .filter_map(|(i, t)| {
+            captured
+                .get(i)
+                .map(|c| t.saturating_sub(*c).as_secs_f64() * 1000.0)
+        })
+        .collect();
+    lat.sort_by(f64::total_cmp);
+    if !lat.is_empty() {
+        println!(
+            "loss-free: capture to written {:.0} ms mean, {:.0} ms 95 %, {:.0} ms max over {} frames",
+            lat.iter().sum::<f64>() / lat.len() as f64,
+            lat[lat.len() * 95 / 100],
+            lat[lat.len() - 1],
+            lat.len()
+        );
+    }
+    // CPU, loss-free.
     let e = &clean.encode;
     println!(
         "loss-free: encode CPU {:.1} % of a core; decode CPU {:.1} % over {:.1} s",
         e["live"]["cpu_percent_of_one_core"].as_f64().unwrap(),
-        100.0 * clean.decode["cpu_seconds"].as_f64().unwrap() / clean.decode["wall_seconds"].as_f64().unwrap(),
+        100.0 * clean.decode["cpu_seconds"].as_f64().unwrap()
+            / clean.decode["wall_seconds"].as_f64().unwrap(),
         clean.decode["wall_seconds"].as_f64().unwrap()
     );
 }
@@ -707,5 +840,109 @@ impl BlackoutClock for Relay {
         } else {
             mono.saturating_sub(now - end)
         })
+    }
+}
+
+/// `call` between two processes on this machine: each sends the clip and shows the
+/// other's (written with -o); both directions decode, clean, and what each received is
+/// what a file of the other's stream decodes to.
+#[test]
+fn a_two_way_call_between_two_processes_decodes_both_directions() {
+    let dir = temp_dir("call", "two-way");
+    let call_bin = Path::new(ENCODE).with_file_name("call");
+    assert!(call_bin.exists(), "{} is not built", call_bin.display());
+    let (a_key, b_key) = (dir.join("a.key"), dir.join("b.key"));
+    let a_fp = fingerprint(&call_bin, &a_key);
+    let b_fp = fingerprint(&call_bin, &b_key);
+    let (a_saw, b_saw) = (dir.join("a_saw.y4m"), dir.join("b_saw.y4m"));
+    let (a_stats, b_stats) = (dir.join("a.json"), dir.join("b.json"));
+    let mut a = Command::new(&call_bin)
+        .args([
+            &clip(),
+            "--calibration",
+            &calibration(),
+            "--listen",
+            "127.0.0.1:0",
+        ])
+        .args(["--allow", &b_fp, "--key"])
+        .arg(&a_key)
+        .arg("-o")
+        .arg(&a_saw)
+        .arg("--stats")
+        .arg(&a_stats)
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(a.stderr.take().unwrap()).lines();
+    let addr = loop {
+        let line = lines.next().expect("call --listen says where").unwrap();
+        if let Some(rest) = line.split("listening on ").nth(1) {
+            break rest.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    let o = run_bounded(
+        {
+            let mut c = Command::new(&call_bin);
+            c.args([&clip(), "--calibration", &calibration(), "--connect", &addr])
+                .args(["--peer", &a_fp, "--key"])
+                .arg(&b_key)
+                .arg("-o")
+                .arg(&b_saw)
+                .arg("--stats")
+                .arg(&b_stats)
+                .stdin(Stdio::null());
+            c
+        },
+        Duration::from_secs(40),
+        "call --connect did not end",
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let status = wait_or_kill(&mut a, Duration::from_secs(30), "call --listen did not end");
+    assert!(status.success());
+    let (a, b) = (json(&a_stats), json(&b_stats));
+    for (side, me, other) in [("a", &a, &b), ("b", &b, &a)] {
+        assert_eq!(me["call"]["clean"], true, "{side}: {me}");
+        assert_eq!(me["concealed_frames"], 0, "{side}");
+        assert_eq!(
+            me["received_frames"], other["sent"]["frames"],
+            "{side}: {me}"
+        );
+        assert!(
+            me["received_frames"].as_u64().unwrap() >= 20,
+            "{side}: {me}"
+        );
+    }
+    // What a saw is b's stream decoded: the same as decoding a file of the clip, frame
+    // for frame, up to where b hung up (its last packet may differ).
+    let file_stream = dir.join("file.fcdc");
+    assert!(Command::new(ENCODE)
+        .args([&clip(), "--calibration", &calibration(), "-q", "-o"])
+        .arg(&file_stream)
+        .status()
+        .unwrap()
+        .success());
+    let file_video = dir.join("file.y4m");
+    assert!(Command::new(decode_bin())
+        .arg(&file_stream)
+        .arg("-o")
+        .arg(&file_video)
+        .arg("-q")
+        .status()
+        .unwrap()
+        .success());
+    let frame_bytes = 6 + 176 * 144 * 3 / 2;
+    let header = |v: &[u8]| v.iter().position(|&c| c == b'\n').unwrap() + 1;
+    let file = std::fs::read(&file_video).unwrap();
+    for saw in [&a_saw, &b_saw] {
+        let v = std::fs::read(saw).unwrap();
+        let n = 15 * frame_bytes;
+        assert_eq!(
+            v[header(&v)..header(&v) + n],
+            file[header(&file)..header(&file) + n],
+            "{}: the first 15 frames",
+            saw.display()
+        );
     }
 }

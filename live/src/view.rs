@@ -32,7 +32,13 @@ pub struct View {
 
 impl View {
     /// `name`: the window's title before the figures ("facecodec decode").
-    pub fn new(name: &'static str, width: usize, height: usize, fps: f64, siting: ChromaSiting) -> View {
+    pub fn new(
+        name: &'static str,
+        width: usize,
+        height: usize,
+        fps: f64,
+        siting: ChromaSiting,
+    ) -> View {
         View {
             name,
             window: None,

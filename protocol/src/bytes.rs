@@ -214,6 +214,21 @@ pub fn crc16(data: &[u8]) -> u16 {
     crc
 }
 
+/// A varint (§1) at the start of `buf`: (value, bytes used); None when `buf` ends
+/// inside it or it is malformed (over 10 bytes, over 64 bits, non-minimal). For the
+/// framings around the stream (the QUIC transport's, SPEC §7).
+pub fn read_varint(buf: &[u8]) -> Option<(u64, usize)> {
+    match parse_varint(buf, 10, "varint") {
+        Ok(VarintParse::Done(v, n)) => Some((v, n)),
+        _ => None,
+    }
+}
+
+/// Appends `v` as a varint (§1).
+pub fn push_varint(out: &mut Vec<u8>, v: u64) {
+    write_varint(out, v)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,19 +278,4 @@ mod tests {
             assert_eq!(ByteReader::new(&w.buf).svarint("z"), Ok(v));
         }
     }
-}
-
-/// A varint (§1) at the start of `buf`: (value, bytes used); None when `buf` ends
-/// inside it or it is malformed (over 10 bytes, over 64 bits, non-minimal). For the
-/// framings around the stream (the QUIC transport's, SPEC §7).
-pub fn read_varint(buf: &[u8]) -> Option<(u64, usize)> {
-    match parse_varint(buf, 10, "varint") {
-        Ok(VarintParse::Done(v, n)) => Some((v, n)),
-        _ => None,
-    }
-}
-
-/// Appends `v` as a varint (§1).
-pub fn push_varint(out: &mut Vec<u8>, v: u64) {
-    write_varint(out, v)
 }

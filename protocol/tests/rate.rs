@@ -169,7 +169,11 @@ fn requested_refresh(target: f64) {
                 refresh_at.push(r.frame_index);
             }
         }
-        slot_bits.push(out.iter().map(|p| p.to_bytes().unwrap().len() as u64 * 8).sum::<u64>());
+        slot_bits.push(
+            out.iter()
+                .map(|p| p.to_bytes().unwrap().len() as u64 * 8)
+                .sum::<u64>(),
+        );
         packets.extend(out);
     }
     // One Refresh per request (the second came before the first went), soon after it.
@@ -181,10 +185,21 @@ fn requested_refresh(target: f64) {
         .copied()
         .filter(|&f| (200..200 + wait).contains(&f) || (400..400 + wait).contains(&f))
         .collect();
-    assert_eq!(asked.len(), 2, "{target} bit/s: refreshes at {refresh_at:?}");
+    assert_eq!(
+        asked.len(),
+        2,
+        "{target} bit/s: refreshes at {refresh_at:?}"
+    );
     let limit = 1.10 * target * 2.0;
-    let worst = slot_bits.windows(60).map(|w| w.iter().sum::<u64>()).max().unwrap();
-    assert!(worst as f64 <= limit, "{worst} bits in a 2-s window > {limit}");
+    let worst = slot_bits
+        .windows(60)
+        .map(|w| w.iter().sum::<u64>())
+        .max()
+        .unwrap();
+    assert!(
+        worst as f64 <= limit,
+        "{worst} bits in a 2-s window > {limit}"
+    );
     assert_eq!(rc.report().window_violations, 0);
     // A decoder that lost every packet before the first requested Refresh is right
     // from it on.
@@ -195,12 +210,17 @@ fn requested_refresh(target: f64) {
         .iter()
         .position(|p| matches!(p, Packet::Refresh(r) if r.frame_index == asked[0]))
         .unwrap();
-    let after: Vec<DecoderEvent> = packets[from..].iter().flat_map(|p| dec.push_packet(p)).collect();
+    let after: Vec<DecoderEvent> = packets[from..]
+        .iter()
+        .flat_map(|p| dec.push_packet(p))
+        .collect();
     let frames = |events: &[DecoderEvent]| -> Vec<(u64, Vec<f32>)> {
         events
             .iter()
             .filter_map(|e| match e {
-                DecoderEvent::Frame { index, values, .. } if *index >= asked[0] => Some((*index, values.clone())),
+                DecoderEvent::Frame { index, values, .. } if *index >= asked[0] => {
+                    Some((*index, values.clone()))
+                }
                 _ => None,
             })
             .collect()

@@ -110,7 +110,11 @@ impl Ord for Pending {
 impl Relay {
     /// A relay on 127.0.0.1 (or ::1, like `to`) in front of the receiver at `to`.
     pub fn start(to: SocketAddr, config: PathConfig) -> std::io::Result<Relay> {
-        let local = if to.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" };
+        let local = if to.is_ipv4() {
+            "127.0.0.1:0"
+        } else {
+            "[::1]:0"
+        };
         let front = UdpSocket::bind(local)?;
         let back = UdpSocket::bind(local)?;
         back.connect(to)?;
@@ -292,7 +296,10 @@ mod tests {
         let s = relay.stats();
         assert_eq!(s.forward_datagrams + s.forward_dropped, 200);
         assert_eq!(got, s.forward_datagrams);
-        assert!((60..140).contains(&got), "{got} of 200 through at 50 % loss");
+        assert!(
+            (60..140).contains(&got),
+            "{got} of 200 through at 50 % loss"
+        );
         // The answers come back, none lost (the loss is one way).
         let mut back = 0;
         while sender.recv_from(&mut buf).is_ok() {

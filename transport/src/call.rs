@@ -287,7 +287,11 @@ mod tests {
             .collect();
         assert_eq!(
             replayed,
-            vec![packet(HEADER, 0), packet(RECALIBRATION, 2), packet(TEXTURE, 2)]
+            vec![
+                packet(HEADER, 0),
+                packet(RECALIBRATION, 2),
+                packet(TEXTURE, 2)
+            ]
         );
         assert_eq!(c.unsent_datagrams, 1);
     }
@@ -315,7 +319,10 @@ mod tests {
     fn datagrams_are_numbered_after_the_stream_packets_they_follow() {
         let mut c = CallState::new();
         c.connected();
-        assert!(matches!(c.route(&packet(HEADER, 0), true, 1200), Route::Stream(_)));
+        assert!(matches!(
+            c.route(&packet(HEADER, 0), true, 1200),
+            Route::Stream(_)
+        ));
         let Route::Datagram(d) = c.route(&packet(0x45, 0), false, 1200) else {
             panic!("a small Parameters packet is a datagram")
         };
@@ -323,7 +330,7 @@ mod tests {
         assert_eq!((h.number, h.reliable_before), (0, 1));
         assert_eq!(rest, &packet(0x45, 0)[..]);
         // Too large for the datagram limit: on the stream.
-        assert!(matches!(c.route(&vec![0x45; 100], false, 50), Route::Stream(_)));
+        assert!(matches!(c.route(&[0x45; 100], false, 50), Route::Stream(_)));
     }
 
     #[test]

@@ -80,7 +80,8 @@ impl CallPeer {
                     })
                 })?;
                 let local = socket.local_addr().map_err(|e| bind_err(e.to_string()))?;
-                let server = server_config(&options.identity, options.peers.clone(), seen.clone(), true)?;
+                let server =
+                    server_config(&options.identity, options.peers.clone(), seen.clone(), true)?;
                 let _guard = runtime.enter();
                 let rt = quinn::default_runtime()
                     .ok_or_else(|| TransportError::Io("no async runtime".into()))?;
@@ -90,7 +91,11 @@ impl CallPeer {
             }
             Role::Connect(host) => {
                 let addr = resolve(host)?;
-                let bind = if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" };
+                let bind = if addr.is_ipv4() {
+                    "0.0.0.0:0"
+                } else {
+                    "[::]:0"
+                };
                 let socket = std::net::UdpSocket::bind(bind)
                     .map_err(|e| TransportError::Io(format!("cannot open a UDP socket: {e}")))?;
                 let _guard = runtime.enter();
@@ -144,7 +149,9 @@ impl CallPeer {
 
     /// Queues one of our packets; false once the call has stopped.
     pub fn send(&self, data: Vec<u8>, reliable: bool) -> bool {
-        self.packets.send(Outgoing::Packet { data, reliable }).is_ok()
+        self.packets
+            .send(Outgoing::Packet { data, reliable })
+            .is_ok()
     }
 
     /// Our stream ends (after the packets queued): the other side is told by our Bye.

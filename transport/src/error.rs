@@ -9,7 +9,9 @@ pub enum TransportError {
     #[error("{path}: {why}")]
     Identity { path: String, why: String },
     /// A fingerprint that is not `sha256:` and 64 hex digits.
-    #[error("{0:?} is not a fingerprint: expected sha256: and 64 hex digits (from `--fingerprint`)")]
+    #[error(
+        "{0:?} is not a fingerprint: expected sha256: and 64 hex digits (from `--fingerprint`)"
+    )]
     BadFingerprint(String),
     #[error("cannot listen on {addr}: {why}")]
     Bind { addr: String, why: String },

@@ -115,7 +115,10 @@ impl Identity {
                     )));
                 }
                 let pem = std::fs::read(path).map_err(|e| err(format!("cannot read it: {e}")))?;
-                Ok((Identity::from_pem(&path.display().to_string(), &pem)?, false))
+                Ok((
+                    Identity::from_pem(&path.display().to_string(), &pem)?,
+                    false,
+                ))
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 let id = Identity::generate()?;
@@ -137,7 +140,9 @@ impl Identity {
     fn from_pem(path: &str, pem: &[u8]) -> Result<Identity, TransportError> {
         let err = |why: &str| TransportError::Identity {
             path: path.to_string(),
-            why: format!("{why}: not a facecodec key file (made by --key on first use), or damaged"),
+            why: format!(
+                "{why}: not a facecodec key file (made by --key on first use), or damaged"
+            ),
         };
         let key = PrivateKeyDer::from_pem_slice(pem).map_err(|_| err("no private key"))?;
         let cert = CertificateDer::from_pem_slice(pem).map_err(|_| err("no certificate"))?;
@@ -148,8 +153,7 @@ impl Identity {
             .key_provider
             .load_private_key(key.clone_key())
             .map_err(|_| err("a private key of an unsupported kind"))?;
-        let certified =
-            quinn::rustls::sign::CertifiedKey::new(vec![cert.clone()], signing);
+        let certified = quinn::rustls::sign::CertifiedKey::new(vec![cert.clone()], signing);
         if certified.keys_match().is_err() {
             return Err(err("the private key does not belong to the certificate"));
         }
@@ -185,7 +189,13 @@ mod tests {
         assert!(s.starts_with("sha256:") && s.len() == 7 + 64);
         assert_eq!(s, s.to_lowercase());
         assert_eq!(s.parse::<Fingerprint>().unwrap(), f);
-        assert_eq!(s.to_uppercase().replacen("SHA256", "sha256", 1).parse::<Fingerprint>().unwrap(), f);
+        assert_eq!(
+            s.to_uppercase()
+                .replacen("SHA256", "sha256", 1)
+                .parse::<Fingerprint>()
+                .unwrap(),
+            f
+        );
         for bad in ["", "sha256:", "md5:00", &s[..s.len() - 1], &format!("{s}0")] {
             assert!(bad.parse::<Fingerprint>().is_err(), "{bad}");
         }

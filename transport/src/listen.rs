@@ -42,9 +42,15 @@ pub enum ListenEvent {
     },
     /// A stream packet (SPEC §3 bytes) for the decoder, and when it arrived (on
     /// `facecodec_live`'s clock: CLOCK_MONOTONIC since boot).
-    Packet { data: Vec<u8>, arrived: Duration },
+    Packet {
+        data: Vec<u8>,
+        arrived: Duration,
+    },
     /// Datagrams given up (reported to the sender, which sends a Refresh).
-    Lost { first: u64, count: u64 },
+    Lost {
+        first: u64,
+        count: u64,
+    },
     /// A datagram that does not follow SPEC §7 (it is dropped).
     Damaged(String),
     /// A sender that was not let in; the listener goes on.
@@ -74,7 +80,10 @@ pub struct Listener {
 
 impl Listener {
     /// Binds now (a port in use is an error here) and serves on its own thread.
-    pub fn start(options: ListenOptions, now: fn() -> Duration) -> Result<Listener, TransportError> {
+    pub fn start(
+        options: ListenOptions,
+        now: fn() -> Duration,
+    ) -> Result<Listener, TransportError> {
         let bind_err = |why: String| TransportError::Bind {
             addr: options.addr.to_string(),
             why,
@@ -96,7 +105,12 @@ impl Listener {
             .build()
             .map_err(|e| TransportError::Io(format!("cannot start the network runtime: {e}")))?;
         let seen: Seen = Arc::new(Mutex::new(None));
-        let server = server_config(&options.identity, options.allow.clone(), seen.clone(), false)?;
+        let server = server_config(
+            &options.identity,
+            options.allow.clone(),
+            seen.clone(),
+            false,
+        )?;
         let endpoint = {
             let _guard = runtime.enter();
             let rt = quinn::default_runtime()
@@ -206,7 +220,11 @@ pub(crate) async fn inbound(
         Ok(Err(e)) => return end(false, format!("the sender went away ({e})"), &reassembly),
         Err(_) => {
             conn.close(2u32.into(), b"no media stream");
-            return end(false, "the sender opened no media stream".into(), &reassembly);
+            return end(
+                false,
+                "the sender opened no media stream".into(),
+                &reassembly,
+            );
         }
     };
     let mut reader = MessageReader::new(MAX_SENDER_MESSAGE);
@@ -301,9 +319,149 @@ async fn deliver(
                 });
             }
             Delivery::Lost { first, count } => {
-                let _ = send.write_all(&Message::Lost { first, count }.encode()).await;
+                let _ = send
+                    .write_all(&Message::Lost { first, count }.encode())
+                    .await;
                 let _ = events.send(ListenEvent::Lost { first, count });
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::quic::client_config;
+    use crate::wire::ALPN;
+
+    fn clock() -> Duration {
+        // Any monotonic clock will do for the reassembly.
+        static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+        START.get_or_init(Instant::now).elapsed()
+    }
+
+    /// An authenticated sender that sends junk: malformed datagrams are reported and
+    /// dropped, a hostile number is refused, a malformed message ends the call with a
+    /// reason; nothing panics, and the listener takes the next call.
+    #[test]
+    fn hostile_bytes_from_an_allowed_sender_end_its_call_not_the_listener() {
+        assert_eq!(ALPN, b"facecodec/1");
+        let receiver = Identity::generate().unwrap();
+        let sender = Identity::generate().unwrap();
+        let listener = Listener::start(
+            ListenOptions {
+                addr: "127.0.0.1:0".parse().unwrap(),
+                identity: receiver.clone(),
+                allow: vec![sender.fingerprint()],
+                keep_listening: true,
+                reorder_window: Duration::from_millis(20),
+            },
+            clock,
+        )
+        .unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let addr = listener.local_addr;
+        let run = |send_bad_message: bool| {
+            rt.block_on(async {
+                let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+                let endpoint = quinn::Endpoint::new(
+                    endpoint_config(),
+                    None,
+                    socket,
+                    quinn::default_runtime().unwrap(),
+                )
+                .unwrap();
+                let seen = Arc::new(Mutex::new(None));
+                let client = client_config(&sender, receiver.fingerprint(), seen, true).unwrap();
+                let conn = tokio::time::timeout(
+                    Duration::from_secs(10),
+                    endpoint.connect_with(client, addr, "facecodec").unwrap(),
+                )
+                .await
+                .unwrap()
+                .unwrap();
+                let (mut send, _recv) = conn.open_bi().await.unwrap();
+                send.write_all(
+                    &Message::Hello {
+                        version: 1,
+                        join: false,
+                    }
+                    .encode(),
+                )
+                .await
+                .unwrap();
+                conn.send_datagram(vec![0xff; 12].into()).unwrap();
+                conn.send_datagram(
+                    DatagramHeader {
+                        number: 1 << 40,
+                        reliable_before: 0,
+                    }
+                    .frame(b"x")
+                    .into(),
+                )
+                .unwrap();
+                conn.send_datagram(
+                    DatagramHeader {
+                        number: 0,
+                        reliable_before: 0,
+                    }
+                    .frame(&[0x45, 1, 2])
+                    .into(),
+                )
+                .unwrap();
+                tokio::time::sleep(Duration::from_millis(200)).await;
+                if send_bad_message {
+                    send.write_all(&[0x7e, 1, 0]).await.unwrap();
+                } else {
+                    send.write_all(&Message::Bye { datagrams: 1 }.encode())
+                        .await
+                        .unwrap();
+                    let _ = send.finish();
+                }
+                let _ = tokio::time::timeout(Duration::from_secs(5), conn.closed()).await;
+                endpoint.close(0u32.into(), b"");
+            })
+        };
+        run(true);
+        let events = listener.events();
+        let mut got = Vec::new();
+        while let Ok(e) = events.recv_timeout(Duration::from_secs(10)) {
+            let end = matches!(e, ListenEvent::CallEnded(_));
+            got.push(e);
+            if end {
+                break;
+            }
+        }
+        assert!(
+            got.iter().any(|e| matches!(e, ListenEvent::Damaged(_))),
+            "{got:?}"
+        );
+        // The junk packet in a good datagram goes to the decoder (which reports it).
+        assert!(
+            got.iter()
+                .any(|e| matches!(e, ListenEvent::Packet { data, .. } if data == &[0x45, 1, 2])),
+            "{got:?}"
+        );
+        match got.last() {
+            Some(ListenEvent::CallEnded(s)) => {
+                assert!(!s.clean);
+                assert!(s.why.contains("unknown message type"), "{}", s.why);
+                assert_eq!(s.reorder.refused, 1);
+            }
+            other => panic!("{other:?}"),
+        }
+        // The listener is still there: a well-behaved call ends clean.
+        run(false);
+        let mut last = None;
+        while let Ok(e) = events.recv_timeout(Duration::from_secs(10)) {
+            if let ListenEvent::CallEnded(s) = e {
+                last = Some(s);
+                break;
+            }
+        }
+        assert!(last.is_some_and(|s| s.clean));
     }
 }

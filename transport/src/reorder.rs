@@ -83,7 +83,12 @@ impl Reassembly {
             self.stats.refused += 1;
             return;
         }
-        if self.held.keys().next_back().is_some_and(|&last| last > number) {
+        if self
+            .held
+            .keys()
+            .next_back()
+            .is_some_and(|&last| last > number)
+        {
             self.stats.reordered += 1;
         }
         self.stats.datagrams += 1;
@@ -110,9 +115,7 @@ impl Reassembly {
 
     /// Everything the sender said it sent is delivered or given up.
     pub fn is_complete(&self) -> bool {
-        self.total.is_some_and(|t| self.next >= t)
-            && self.stream.is_empty()
-            && self.out.is_empty()
+        self.total.is_some_and(|t| self.next >= t) && self.stream.is_empty() && self.out.is_empty()
     }
 
     /// When to call [`Reassembly::poll`] again at the latest (a gap's deadline).

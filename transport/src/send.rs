@@ -132,7 +132,9 @@ impl CallSender {
     /// Queues a packet (`reliable`: it must arrive). False once the sender has stopped
     /// ([`CallSender::finish`] says why).
     pub fn send(&self, data: Vec<u8>, reliable: bool) -> bool {
-        self.packets.send(Outgoing::Packet { data, reliable }).is_ok()
+        self.packets
+            .send(Outgoing::Packet { data, reliable })
+            .is_ok()
     }
 
     /// Whether the sender stopped (a refusal, the connect timeout).
@@ -167,7 +169,6 @@ pub(crate) fn seen_fingerprint(seen: &Seen) -> Option<Fingerprint> {
     seen.lock().ok().and_then(|s| *s)
 }
 
-
 async fn run(
     options: SendOptions,
     addr: SocketAddr,
@@ -183,8 +184,8 @@ async fn run(
     .map_err(|_| TransportError::Io("bind address".into()))?;
     let socket = std::net::UdpSocket::bind(bind)
         .map_err(|e| TransportError::Io(format!("cannot open a UDP socket: {e}")))?;
-    let runtime = quinn::default_runtime()
-        .ok_or_else(|| TransportError::Io("no async runtime".into()))?;
+    let runtime =
+        quinn::default_runtime().ok_or_else(|| TransportError::Io("no async runtime".into()))?;
     let endpoint = quinn::Endpoint::new(endpoint_config(), None, socket, runtime)
         .map_err(|e| TransportError::Io(format!("cannot start QUIC: {e}")))?;
     let seen: Seen = Arc::new(Mutex::new(None));
@@ -230,7 +231,20 @@ async fn run(
             .connect_seconds
             .get_or_insert(start.elapsed().as_secs_f64());
         let peer = seen_fingerprint(&seen).unwrap_or(options.peer);
-        match serve(&conn, &mut call, &mut incoming, &mut follower, &mut report, &mut handshake_mark, &closed_wire, &send_event, peer, options.identity.fingerprint()).await {
+        match serve(
+            &conn,
+            &mut call,
+            &mut incoming,
+            &mut follower,
+            &mut report,
+            &mut handshake_mark,
+            &closed_wire,
+            &send_event,
+            peer,
+            options.identity.fingerprint(),
+        )
+        .await
+        {
             Ok(Served::Ended) => {
                 conn.close(0u32.into(), b"end of call");
                 closed_wire.add(&WireCounts::of(&conn.stats()));

@@ -221,10 +221,7 @@ mod tests {
                 packet: vec![7; 1000],
             },
             Message::Bye { datagrams: 12 },
-            Message::Lost {
-                first: 5,
-                count: 2,
-            },
+            Message::Lost { first: 5, count: 2 },
         ];
         let bytes: Vec<u8> = messages.iter().flat_map(Message::encode).collect();
         for chunk in [1, 3, 64, bytes.len()] {
@@ -253,7 +250,9 @@ mod tests {
         r.feed(&[HELLO, 2, 1, 9]);
         assert!(matches!(r.poll(), Err(TransportError::Malformed(_))));
         let mut r = MessageReader::new(MAX_SENDER_MESSAGE);
-        r.feed(&[PACKET, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]);
+        r.feed(&[
+            PACKET, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+        ]);
         assert!(r.poll().is_err());
     }
 

@@ -9,11 +9,21 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 pub enum Chunk {
-    Bytes { data: Vec<u8>, arrived: Duration },
+    Bytes {
+        data: Vec<u8>,
+        arrived: Duration,
+    },
     /// One whole packet (a call's).
-    Packet { data: Vec<u8>, arrived: Duration },
+    Packet {
+        data: Vec<u8>,
+        arrived: Duration,
+    },
     /// A call begins; `join`: it was under way.
-    CallStarted { join: bool, from: String, peer: String },
+    CallStarted {
+        join: bool,
+        from: String,
+        peer: String,
+    },
     /// Datagrams lost (concealed; the sender was told).
     Lost(u64),
     /// The call is over.
@@ -88,8 +98,11 @@ pub fn listen(
                         fingerprint,
                         why,
                     } => {
-                        let who = fingerprint.map_or("no certificate".to_string(), |f| f.to_string());
-                        eprintln!("decode: refused a sender at {from} ({who}): {why}; still listening");
+                        let who =
+                            fingerprint.map_or("no certificate".to_string(), |f| f.to_string());
+                        eprintln!(
+                            "decode: refused a sender at {from} ({who}): {why}; still listening"
+                        );
                         continue;
                     }
                     ListenEvent::CallEnded(summary) => Chunk::CallEnded(Box::new(summary)),

@@ -13,13 +13,13 @@ use facecodec_cli::{exit_with, load_model, usage, write_json, Failure, Output};
 use facecodec_decoder::{parameter_checksum, Decoder, Output as Decoded};
 use facecodec_live::latency::LatencyMeter;
 use facecodec_live::monotonic_now;
+use facecodec_live::view::View;
 use facecodec_video::{FrameSink, PngSink, VideoFormat, Y4mSink};
 use input::Chunk;
 use reference::Reference;
 use stats::{summary_line, CallStats, DecodeStats};
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
-use facecodec_live::view::View;
 
 fn main() {
     let args = Args::parse();
@@ -99,7 +99,14 @@ fn run(args: &Args) -> Result<bool, Failure> {
     let from_pipe = reads_a_pipe(args.input.as_deref());
     let input = input::start(args.input.clone())?;
     let output = args.output.clone();
-    decode(args, model, &input, from_pipe, output.as_deref(), args.common.stats.as_deref())
+    decode(
+        args,
+        model,
+        &input,
+        from_pipe,
+        output.as_deref(),
+        args.common.stats.as_deref(),
+    )
 }
 
 /// `--listen`: one call (or, with --keep-listening, one after another).
@@ -136,7 +143,14 @@ fn listen(args: &Args, model: candide::Model, addr: &str) -> Result<bool, Failur
     for call in 1u32.. {
         let output = args.output.as_deref().map(|p| numbered(p, call));
         let stats = args.common.stats.as_deref().map(|p| numbered(p, call));
-        match decode(args, model.clone(), &input, false, output.as_deref(), stats.as_deref()) {
+        match decode(
+            args,
+            model.clone(),
+            &input,
+            false,
+            output.as_deref(),
+            stats.as_deref(),
+        ) {
             Ok(c) => clean &= c,
             Err(f) if args.keep_listening && f.code != 130 && f.message != NO_CALL => {
                 eprintln!("decode: {}", f.message);
@@ -157,7 +171,10 @@ fn numbered(path: &std::path::Path, n: u32) -> std::path::PathBuf {
     if n == 1 || path.as_os_str() == "-" {
         return path.to_path_buf();
     }
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let name = match path.extension() {
         Some(e) => format!("{stem}-{n}.{}", e.to_string_lossy()),
         None => format!("{stem}-{n}"),
@@ -261,7 +278,11 @@ fn decode(
                     if !args.common.quiet {
                         eprintln!(
                             "decode: call from {from} (sender {peer}){}",
-                            if join { ", under way: it starts at the next Refresh" } else { "" }
+                            if join {
+                                ", under way: it starts at the next Refresh"
+                            } else {
+                                ""
+                            }
                         );
                     }
                     if join {
@@ -310,7 +331,13 @@ fn decode(
             // The window opens with the header, before any output is written: a display
             // that cannot be used fails before -o has anything.
             if let (true, None, Some(format)) = (args.view, &view, sinks.format) {
-                let mut v = View::new("facecodec decode", format.width, format.height, format.fps_f64(), format.siting);
+                let mut v = View::new(
+                    "facecodec decode",
+                    format.width,
+                    format.height,
+                    format.fps_f64(),
+                    format.siting,
+                );
                 v.open().map_err(|e| e.to_string())?;
                 view = Some(v);
             }

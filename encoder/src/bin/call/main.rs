@@ -67,7 +67,12 @@ struct Args {
     device: Option<String>,
     /// Wait for the other side on ADDR:PORT (port 0: any free one; printed as
     /// `listening on ADDR:PORT`).
-    #[arg(long, value_name = "ADDR:PORT", conflicts_with = "connect", requires = "allow")]
+    #[arg(
+        long,
+        value_name = "ADDR:PORT",
+        conflicts_with = "connect",
+        requires = "allow"
+    )]
     listen: Option<String>,
     /// The fingerprint of the side that may call in (repeatable).
     #[arg(long, value_name = "sha256:HEX", value_parser = facecodec_cli::fingerprint)]
@@ -138,17 +143,19 @@ fn run(args: &Args) -> Result<bool, Failure> {
             Role::Listen(addr)
         }
         (None, Some(c)) => Role::Connect(c.clone()),
-        _ => {
-            return Err(usage(
-                "say which side this is: --listen ADDR:PORT --allow … or --connect HOST:PORT --peer …",
-            ))
-        }
+        _ => return Err(usage(
+            "say which side this is: --listen ADDR:PORT --allow … or --connect HOST:PORT --peer …",
+        )),
     };
     if args.input.is_none() && args.device.is_none() {
-        return Err(usage("give this side's video: a file, or --device /dev/video0"));
+        return Err(usage(
+            "give this side's video: a file, or --device /dev/video0",
+        ));
     }
     if args.output.is_none() && !args.view {
-        return Err(usage("give -o RECEIVED.y4m or --view: where the other side goes"));
+        return Err(usage(
+            "give -o RECEIVED.y4m or --view: where the other side goes",
+        ));
     }
     let model = load_model(args.common.model.as_deref())?;
     if args.view {
@@ -205,7 +212,8 @@ fn run(args: &Args) -> Result<bool, Failure> {
     config.backfill_before_face = false;
     if let Some(p) = &args.calibration {
         config.calibration = Some(
-            Calibration::read(p, &model).map_err(|e| format!("calibration {}: {e}", p.display()))?,
+            Calibration::read(p, &model)
+                .map_err(|e| format!("calibration {}: {e}", p.display()))?,
         );
     }
     let mut encoder = Encoder::new(model.clone(), config)?;
@@ -281,7 +289,11 @@ fn run(args: &Args) -> Result<bool, Failure> {
                     decoder.send_packet(&data);
                 }
                 ListenEvent::Lost { count, .. } => received.lost += count,
-                ListenEvent::Refused { from, fingerprint, why } => eprintln!(
+                ListenEvent::Refused {
+                    from,
+                    fingerprint,
+                    why,
+                } => eprintln!(
                     "call: refused {from} ({}): {why}; still waiting",
                     fingerprint.map_or("no certificate".into(), |f| f.to_string())
                 ),
@@ -428,7 +440,10 @@ impl Received {
                 if let (None, Some(p), Some(format)) = (&self.sink, &self.output, &self.format) {
                     let file = std::fs::File::create(p)
                         .map_err(|e| format!("cannot create {}: {e}", p.display()))?;
-                    self.sink = Some(Box::new(Y4mSink::new(std::io::BufWriter::new(file), format)?));
+                    self.sink = Some(Box::new(Y4mSink::new(
+                        std::io::BufWriter::new(file),
+                        format,
+                    )?));
                 }
                 if let Some(s) = self.sink.as_mut() {
                     s.write_frame(f.index, &f.frame)?;

@@ -162,7 +162,12 @@ pub struct Args {
     pub timing: Option<PathBuf>,
     /// Sends the stream over QUIC to a receiver (`decode --listen`) at HOST:PORT instead
     /// of writing it; a file is then played at its frame rate (as --realtime).
-    #[arg(long, value_name = "HOST:PORT", conflicts_with = "output", requires = "peer")]
+    #[arg(
+        long,
+        value_name = "HOST:PORT",
+        conflicts_with = "output",
+        requires = "peer"
+    )]
     pub send: Option<String>,
     /// The receiver's fingerprint (what its `decode --fingerprint` prints): any other
     /// certificate is refused.

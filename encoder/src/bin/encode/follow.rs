@@ -28,13 +28,13 @@ pub fn follow_the_call(
                     eprintln!("{program}: the path's round trip changed: target now {b:.0} bit/s");
                 }
             }
-            SenderEvent::Connected { addr, peer, join } => {
-                if !quiet {
-                    eprintln!(
-                        "{program}: connected to {addr} (peer {peer}){}",
-                        if join { ", which joins the call under way" } else { "" }
-                    );
-                }
+            SenderEvent::Connected { addr, peer, join } if !quiet => {
+                let joins = if join {
+                    ", which joins the call under way"
+                } else {
+                    ""
+                };
+                eprintln!("{program}: connected to {addr} (peer {peer}){joins}");
             }
             SenderEvent::Disconnected { why } => {
                 eprintln!("{program}: the connection dropped ({why}); reconnecting");
@@ -45,4 +45,3 @@ pub fn follow_the_call(
     }
     true
 }
-

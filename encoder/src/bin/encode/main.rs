@@ -22,8 +22,8 @@ use facecodec_live::latency::LatencySummary;
 use facecodec_live::modes::ModeRequest;
 use facecodec_live::window::PreviewWindow;
 use facecodec_live::{interrupt, PixelFormat};
-use facecodec_video::{parse_rate, parse_size, RawOptions};
 use facecodec_transport::{CallSender, SendOptions, SendReport};
+use facecodec_video::{parse_rate, parse_size, RawOptions};
 use follow::{follow_the_call, CALL_MIN_BITRATE_BPS};
 use output::{Destination, OutputThread, Sent};
 use report::{summary, Overlay};
@@ -173,7 +173,9 @@ fn run(args: &Args) -> Result<(), Failure> {
     let (destination, call_events) = match (&args.send, args.peer) {
         (Some(addr), Some(peer)) => {
             if !(args.connect_timeout.is_finite() && args.connect_timeout > 0.0) {
-                return Err(usage("--connect-timeout must be a positive number of seconds"));
+                return Err(usage(
+                    "--connect-timeout must be a positive number of seconds",
+                ));
             }
             let sender = CallSender::start(SendOptions {
                 addr: addr.clone(),
