@@ -8,7 +8,7 @@
 //! [`Listener`]: crate::Listener
 
 use crate::call::{CallState, RateFollower};
-use crate::listen::inbound;
+use crate::listen::{inbound, refusal_or_failure};
 use crate::quic::{client_config, endpoint_config, server_config};
 use crate::send::{resolve, seen_fingerprint, serve, Attempt, Outgoing, Served};
 use crate::verify::Seen;
@@ -87,24 +87,10 @@ impl CallPeer {
                     .ok_or_else(|| TransportError::Io("no async runtime".into()))?;
                 let e = quinn::Endpoint::new(endpoint_config(), Some(server), socket, rt)
                     .map_err(|e| bind_err(e.to_string()))?;
-                (e, Some(local), None)
+                (Some(e), Some(local), None)
             }
-            Role::Connect(host) => {
-                let addr = resolve(host)?;
-                let bind = if addr.is_ipv4() {
-                    "0.0.0.0:0"
-                } else {
-                    "[::]:0"
-                };
-                let socket = std::net::UdpSocket::bind(bind)
-                    .map_err(|e| TransportError::Io(format!("cannot open a UDP socket: {e}")))?;
-                let _guard = runtime.enter();
-                let rt = quinn::default_runtime()
-                    .ok_or_else(|| TransportError::Io("no async runtime".into()))?;
-                let e = quinn::Endpoint::new(endpoint_config(), None, socket, rt)
-                    .map_err(|e| TransportError::Io(format!("cannot start QUIC: {e}")))?;
-                (e, None, Some((addr, host.clone())))
-            }
+            // The connecting side makes an endpoint per attempt (`Attempt`).
+            Role::Connect(host) => (None, None, Some((resolve(host)?, host.clone()))),
         };
         let (packets, outgoing) = mpsc::unbounded_channel();
         let (sender_tx, sender_events) = crossbeam_channel::unbounded();
@@ -172,7 +158,7 @@ impl CallPeer {
 
 #[allow(clippy::too_many_arguments)]
 async fn run(
-    endpoint: quinn::Endpoint,
+    listening: Option<quinn::Endpoint>,
     remote: Option<(SocketAddr, String)>,
     options: PeerOptions,
     seen: Seen,
@@ -184,8 +170,8 @@ async fn run(
     let start = Instant::now();
     let mut call = CallState::new();
     let ours = options.identity.fingerprint();
-    let conn = match &remote {
-        Some((addr, text)) => {
+    let (endpoint, conn) = match (&remote, listening) {
+        (Some((addr, text)), _) => {
             let expected = options
                 .peers
                 .first()
@@ -193,7 +179,6 @@ async fn run(
                 .ok_or_else(|| TransportError::Io("no peer fingerprint to expect".into()))?;
             let client = client_config(&options.identity, expected, seen.clone(), true)?;
             let attempt = Attempt {
-                endpoint: &endpoint,
                 client: &client,
                 addr: *addr,
                 addr_text: text,
@@ -205,11 +190,16 @@ async fn run(
                 start,
             };
             match attempt.run(&mut call, &mut outgoing).await? {
-                Some(c) => c,
+                Some(pair) => pair,
                 None => return Ok((SendReport::default(), None)),
             }
         }
-        None => loop {
+        (None, None) => {
+            return Err(TransportError::Io(
+                "neither listening nor connecting".into(),
+            ))
+        }
+        (None, Some(endpoint)) => loop {
             // The first allowed peer that connects; refused ones are reported.
             let accepted = tokio::select! {
                 i = endpoint.accept() => i,
@@ -228,19 +218,9 @@ async fn run(
             };
             let from = incoming_conn.remote_address();
             match incoming_conn.await {
-                Ok(c) => break c,
+                Ok(c) => break (endpoint, c),
                 Err(e) => {
-                    let fingerprint = seen_fingerprint(&seen);
-                    let _ = incoming.send(ListenEvent::Refused {
-                        from,
-                        fingerprint,
-                        why: match fingerprint {
-                            Some(f) if !options.peers.contains(&f) => {
-                                "its certificate is not in the --allow list".into()
-                            }
-                            _ => format!("the handshake failed ({e})"),
-                        },
-                    });
+                    let _ = incoming.send(refusal_or_failure(from, &e, &seen, &options.peers));
                 }
             }
         },

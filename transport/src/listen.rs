@@ -53,6 +53,12 @@ pub enum ListenEvent {
     },
     /// A datagram that does not follow SPEC §7 (it is dropped).
     Damaged(String),
+    /// A connection attempt that failed before any certificate was checked (the sender
+    /// gave up, the network); the listener goes on.
+    AttemptFailed {
+        from: SocketAddr,
+        why: String,
+    },
     /// A sender that was not let in; the listener goes on.
     Refused {
         from: SocketAddr,
@@ -157,19 +163,7 @@ async fn serve(
         let conn = match incoming.await {
             Ok(c) => c,
             Err(e) => {
-                let fingerprint = seen.lock().ok().and_then(|s| *s);
-                let why = match fingerprint {
-                    Some(f) if !options.allow.contains(&f) => {
-                        "its certificate is not in the --allow list".to_string()
-                    }
-                    Some(_) => format!("the sender refused this receiver's certificate ({e})"),
-                    None => format!("the handshake failed ({e})"),
-                };
-                let _ = events.send(ListenEvent::Refused {
-                    from,
-                    fingerprint,
-                    why,
-                });
+                let _ = events.send(refusal_or_failure(from, &e, &seen, &options.allow));
                 continue;
             }
         };
@@ -193,6 +187,33 @@ async fn serve(
     endpoint.close(0u32.into(), b"done");
     let _ = tokio::time::timeout(Duration::from_secs(1), endpoint.wait_idle()).await;
     Ok(())
+}
+
+/// What a failed handshake was: a refused certificate (either way), or an attempt that
+/// failed for another reason.
+pub(crate) fn refusal_or_failure(
+    from: SocketAddr,
+    e: &quinn::ConnectionError,
+    seen: &Seen,
+    allow: &[Fingerprint],
+) -> ListenEvent {
+    let fingerprint = seen.lock().ok().and_then(|s| *s);
+    match fingerprint {
+        Some(f) if !allow.contains(&f) => ListenEvent::Refused {
+            from,
+            fingerprint,
+            why: "its certificate is not in the --allow list".into(),
+        },
+        _ if crate::quic::is_tls_refusal(e) => ListenEvent::Refused {
+            from,
+            fingerprint,
+            why: format!("the sender refused this receiver's certificate ({e})"),
+        },
+        _ => ListenEvent::AttemptFailed {
+            from,
+            why: e.to_string(),
+        },
+    }
 }
 
 /// One call's incoming media: until the sender's goodbye is complete (then our side of

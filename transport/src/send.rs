@@ -152,6 +152,21 @@ impl CallSender {
     }
 }
 
+/// A client endpoint on a new UDP port, of the family of `to`.
+pub(crate) fn client_endpoint(to: SocketAddr) -> Result<quinn::Endpoint, TransportError> {
+    let bind: SocketAddr = if to.is_ipv4() {
+        (std::net::Ipv4Addr::UNSPECIFIED, 0).into()
+    } else {
+        (std::net::Ipv6Addr::UNSPECIFIED, 0).into()
+    };
+    let socket = std::net::UdpSocket::bind(bind)
+        .map_err(|e| TransportError::Io(format!("cannot open a UDP socket: {e}")))?;
+    let runtime =
+        quinn::default_runtime().ok_or_else(|| TransportError::Io("no async runtime".into()))?;
+    quinn::Endpoint::new(endpoint_config(), None, socket, runtime)
+        .map_err(|e| TransportError::Io(format!("cannot start QUIC: {e}")))
+}
+
 pub(crate) fn resolve(addr: &str) -> Result<SocketAddr, TransportError> {
     let err = |why: String| TransportError::Address {
         addr: addr.to_string(),
@@ -175,19 +190,6 @@ async fn run(
     mut incoming: mpsc::UnboundedReceiver<Outgoing>,
     events: crossbeam_channel::Sender<SenderEvent>,
 ) -> Result<SendReport, TransportError> {
-    let bind: SocketAddr = if addr.is_ipv4() {
-        "0.0.0.0:0"
-    } else {
-        "[::]:0"
-    }
-    .parse()
-    .map_err(|_| TransportError::Io("bind address".into()))?;
-    let socket = std::net::UdpSocket::bind(bind)
-        .map_err(|e| TransportError::Io(format!("cannot open a UDP socket: {e}")))?;
-    let runtime =
-        quinn::default_runtime().ok_or_else(|| TransportError::Io("no async runtime".into()))?;
-    let endpoint = quinn::Endpoint::new(endpoint_config(), None, socket, runtime)
-        .map_err(|e| TransportError::Io(format!("cannot start QUIC: {e}")))?;
     let seen: Seen = Arc::new(Mutex::new(None));
     let client = client_config(&options.identity, options.peer, seen.clone(), true)?;
     let addr_text = options.addr.clone();
@@ -204,7 +206,6 @@ async fn run(
         // Connect, retrying; the encoder's packets meanwhile feed the replay.
         let deadline = (report.connections == 0).then(|| start + options.connect_timeout);
         let attempt = Attempt {
-            endpoint: &endpoint,
             client: &client,
             addr,
             addr_text: &addr_text,
@@ -215,7 +216,7 @@ async fn run(
             connect_timeout: options.connect_timeout,
             start,
         };
-        let Some(conn) = attempt.run(&mut call, &mut incoming).await? else {
+        let Some((endpoint, conn)) = attempt.run(&mut call, &mut incoming).await? else {
             report.unsent_datagrams = call.unsent_datagrams;
             report.wire = closed_wire;
             if report.connections == 0 {
@@ -273,7 +274,6 @@ pub(crate) enum Served {
 /// Connecting to a listener, retrying until it answers or the deadline passes; the
 /// encoder's packets meanwhile go to the call's backlog and replay.
 pub(crate) struct Attempt<'a> {
-    pub endpoint: &'a quinn::Endpoint,
     pub client: &'a quinn::ClientConfig,
     pub addr: SocketAddr,
     pub addr_text: &'a str,
@@ -286,12 +286,16 @@ pub(crate) struct Attempt<'a> {
 }
 
 impl Attempt<'_> {
-    /// The connection, or None when the encoder ended first.
+    /// The connection (and its endpoint, to keep while it lasts), or None when the
+    /// encoder ended first. Each attempt has an endpoint (a UDP port) of its own: the
+    /// listener routes by address (zero-length connection IDs), so an abandoned
+    /// attempt it half-opened cannot capture the next one. An attempt the listener has
+    /// answered is carried through, however long the handshake takes.
     pub(crate) async fn run(
         &self,
         call: &mut CallState,
         incoming: &mut mpsc::UnboundedReceiver<Outgoing>,
-    ) -> Result<Option<quinn::Connection>, TransportError> {
+    ) -> Result<Option<(quinn::Endpoint, quinn::Connection)>, TransportError> {
         loop {
             if self.deadline.is_some_and(|d| Instant::now() >= d) {
                 return Err(TransportError::ConnectTimeout {
@@ -299,29 +303,46 @@ impl Attempt<'_> {
                     seconds: self.connect_timeout.as_secs_f64(),
                 });
             }
-            let connecting = self
-                .endpoint
+            let endpoint = client_endpoint(self.addr)?;
+            let mut connecting = endpoint
                 .connect_with(self.client.clone(), self.addr, "facecodec")
                 .map_err(|e| TransportError::Connection {
                     addr: self.addr_text.to_string(),
                     why: e.to_string(),
                 })?;
-            let attempt = tokio::time::timeout(ATTEMPT, connecting);
-            tokio::pin!(attempt);
-            loop {
-                tokio::select! {
-                    result = &mut attempt => match result {
-                        Ok(Ok(conn)) => return Ok(Some(conn)),
-                        Ok(Err(e)) => {
-                            if let Some(refusal) = self.refusal(&e) {
-                                return Err(refusal);
+            // First the listener's answer (its handshake data), within ATTEMPT.
+            let answered = {
+                let heard = tokio::time::timeout(ATTEMPT, connecting.handshake_data());
+                tokio::pin!(heard);
+                loop {
+                    tokio::select! {
+                        result = &mut heard => break result,
+                        message = incoming.recv() => match message {
+                            Some(Outgoing::Packet { data, reliable }) => {
+                                call.offline(&data, reliable, self.start.elapsed())
                             }
-                            // Nothing there yet (or it went away): try again shortly.
-                            tokio::time::sleep(Duration::from_millis(100)).await;
-                            break;
-                        }
-                        Err(_) => break,
-                    },
+                            Some(Outgoing::End) | None => return Ok(None),
+                        },
+                    }
+                }
+            };
+            match answered {
+                Err(_) => continue, // nobody there yet: a new attempt, a new port
+                Ok(Err(e)) => {
+                    if let Some(refusal) = self.refusal(&e) {
+                        return Err(refusal);
+                    }
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    continue;
+                }
+                Ok(Ok(_)) => {}
+            }
+            // Then the rest of the handshake.
+            let done = tokio::time::timeout(crate::quic::IDLE_TIMEOUT, connecting);
+            tokio::pin!(done);
+            let result = loop {
+                tokio::select! {
+                    result = &mut done => break result,
                     message = incoming.recv() => match message {
                         Some(Outgoing::Packet { data, reliable }) => {
                             call.offline(&data, reliable, self.start.elapsed())
@@ -329,6 +350,16 @@ impl Attempt<'_> {
                         Some(Outgoing::End) | None => return Ok(None),
                     },
                 }
+            };
+            match result {
+                Ok(Ok(conn)) => return Ok(Some((endpoint, conn))),
+                Ok(Err(e)) => {
+                    if let Some(refusal) = self.refusal(&e) {
+                        return Err(refusal);
+                    }
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+                Err(_) => {}
             }
         }
     }
@@ -372,6 +403,10 @@ pub(crate) async fn serve(
         Err(e) => return Ok(dropped(&e)),
     };
     let (hello, join) = call.connected();
+    report.stream_packets += hello
+        .iter()
+        .filter(|m| matches!(m, Message::Packet { .. }))
+        .count() as u64;
     for m in hello {
         if let Err(e) = send.write_all(&m.encode()).await {
             return Ok(dropped(&e));

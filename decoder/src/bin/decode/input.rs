@@ -105,6 +105,10 @@ pub fn listen(
                         );
                         continue;
                     }
+                    ListenEvent::AttemptFailed { from, why } => {
+                        eprintln!("decode: a connection attempt from {from} failed ({why}); still listening");
+                        continue;
+                    }
                     ListenEvent::CallEnded(summary) => Chunk::CallEnded(Box::new(summary)),
                     _ => continue,
                 };

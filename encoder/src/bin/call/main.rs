@@ -297,6 +297,11 @@ fn run(args: &Args) -> Result<bool, Failure> {
                     "call: refused {from} ({}): {why}; still waiting",
                     fingerprint.map_or("no certificate".into(), |f| f.to_string())
                 ),
+                ListenEvent::AttemptFailed { from, why } => {
+                    eprintln!(
+                        "call: a connection attempt from {from} failed ({why}); still waiting"
+                    )
+                }
                 ListenEvent::CallEnded(s) => {
                     if !args.common.quiet {
                         eprintln!("call: the other side's stream ended ({})", s.why);
