@@ -322,6 +322,44 @@ fn refused_peers_hear_why_and_the_receiver_keeps_listening() {
 }
 
 #[test]
+fn keep_listening_serves_one_call_after_another() {
+    let dir = temp_dir("call", "keep");
+    let k = keys(&dir);
+    let out = dir.join("out.y4m");
+    let mut r = Receiver::start(
+        &k.receiver,
+        &[&k.sender_fp],
+        &["--keep-listening", "-o", out.to_str().unwrap()],
+    );
+    for _ in 0..2 {
+        let o = run_bounded(
+            send(&clip(), r.addr, &k.receiver_fp, &k.sender, &["-q"]),
+            Duration::from_secs(30),
+            "encode did not end",
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        r.child.try_wait().unwrap().is_none(),
+        "still listening: {}",
+        r.log()
+    );
+    let frame = 6 + 176 * 144 * 3 / 2;
+    for name in ["out.y4m", "out-2.y4m"] {
+        let v = std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let header = v.iter().position(|&b| b == b'\n').unwrap() + 1;
+        assert_eq!((v.len() - header) / frame, 30, "{name}");
+    }
+    // Ctrl-C between calls: the calls so far were whole, exit 0.
+    unsafe {
+        libc::kill(r.child.id() as i32, libc::SIGINT);
+    }
+    let status = r.wait(Duration::from_secs(10));
+    assert_eq!(status.code(), Some(0), "{}", r.log());
+}
+
+#[test]
 fn a_lossy_reordering_path_is_concealed_and_repaired() {
     let dir = temp_dir("call", "lossy");
     let k = keys(&dir);

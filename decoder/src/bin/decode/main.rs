@@ -152,6 +152,8 @@ fn listen(args: &Args, model: candide::Model, addr: &str) -> Result<bool, Failur
             stats.as_deref(),
         ) {
             Ok(c) => clean &= c,
+            // Ctrl-C between calls: the calls so far are whole.
+            Err(f) if call > 1 && f.message == NO_CALL_INTERRUPTED => break,
             Err(f) if args.keep_listening && f.code != 130 && f.message != NO_CALL => {
                 eprintln!("decode: {}", f.message);
                 clean = false;
@@ -183,6 +185,7 @@ fn numbered(path: &std::path::Path, n: u32) -> std::path::PathBuf {
 }
 
 const NO_CALL: &str = "the listener stopped before a call came";
+const NO_CALL_INTERRUPTED: &str = "interrupted before any call came";
 
 /// Decodes one stream (a file, a pipe or a call) to the outputs.
 fn decode(
@@ -359,7 +362,7 @@ fn decode(
             if listening && call.is_none() {
                 return Err(Failure {
                     code: 130,
-                    message: "interrupted before any call came".into(),
+                    message: NO_CALL_INTERRUPTED.into(),
                 });
             }
             let at = *interrupted_at.get_or_insert_with(Instant::now);
