@@ -79,8 +79,10 @@ pub fn build_header(
 #[derive(Debug, Clone)]
 struct WindowMeter {
     window: u64,
-    /// (slot, bits) of the slots in the current window, oldest first.
-    slots: VecDeque<(u64, u64)>,
+    /// (slot, bits, the limit in force then) of the slots in the current window, oldest
+    /// first: a window is held to the highest limit in force during it (the target of a
+    /// call can change).
+    slots: VecDeque<(u64, u64, f64)>,
     sum: u64,
     max: u64,
     limit: f64,
@@ -101,7 +103,7 @@ impl WindowMeter {
 
     /// `bits` in `slot` (slots never go back).
     fn add(&mut self, slot: u64, bits: u64) {
-        while let Some(&(s, b)) = self.slots.front() {
+        while let Some(&(s, b, _)) = self.slots.front() {
             if s + self.window > slot {
                 break;
             }
@@ -109,12 +111,13 @@ impl WindowMeter {
             self.slots.pop_front();
         }
         match self.slots.back_mut() {
-            Some((s, b)) if *s == slot => *b += bits,
-            _ => self.slots.push_back((slot, bits)),
+            Some((s, b, _)) if *s == slot => *b += bits,
+            _ => self.slots.push_back((slot, bits, self.limit)),
         }
         self.sum += bits;
         self.max = self.max.max(self.sum);
-        if bits > 0 && self.sum as f64 > self.limit {
+        let limit = self.slots.iter().map(|s| s.2).fold(self.limit, f64::max);
+        if bits > 0 && self.sum as f64 > limit {
             self.violations += 1;
         }
     }

@@ -425,19 +425,74 @@ fn a_lossy_reordering_path_is_concealed_and_repaired() {
     }
 }
 
+/// The clip `times` times over, as one y4m file in `dir`.
+fn repeated_clip(dir: &Path, times: usize) -> PathBuf {
+    let path = dir.join(format!("clip{times}.y4m"));
+    let clip_bytes = std::fs::read(clip()).unwrap();
+    let header_end = clip_bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
+    let mut bytes = clip_bytes.clone();
+    for _ in 1..times {
+        bytes.extend_from_slice(&clip_bytes[header_end..]);
+    }
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+/// A path that cannot carry the rate (a bottleneck with a queue): the round trip grows
+/// and the encoder lowers its target, by the steps of SPEC §7.5.
+#[test]
+fn the_target_follows_a_path_that_cannot_carry_it() {
+    let dir = temp_dir("call", "bottleneck");
+    let k = keys(&dir);
+    let input = repeated_clip(&dir, 6);
+    let stats = dir.join("d.json");
+    let mut r = Receiver::start(
+        &k.receiver,
+        &[&k.sender_fp],
+        &["-o", "/dev/null", "--stats", stats.to_str().unwrap()],
+    );
+    let relay = Relay::start(
+        r.addr,
+        PathConfig {
+            bottleneck: Some((Duration::from_millis(1500), 1500.0)),
+            ..PathConfig::default()
+        },
+    )
+    .unwrap();
+    let e_stats = dir.join("e.json");
+    let o = run_bounded(
+        send(
+            input.to_str().unwrap(),
+            relay.addr,
+            &k.receiver_fp,
+            &k.sender,
+            &["--bitrate", "2000", "--stats", e_stats.to_str().unwrap()],
+        ),
+        Duration::from_secs(60),
+        "encode through the bottleneck did not end",
+    );
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{log}");
+    r.wait(Duration::from_secs(60));
+    let e = json(&e_stats);
+    let changes = e["transport"]["rate_changes"].as_array().unwrap();
+    assert!(!changes.is_empty(), "no change of target: {e}");
+    assert_eq!(changes[0][1], 1400.0, "{changes:?}");
+    assert!(changes.iter().all(|c| c[1].as_f64().unwrap() >= 300.0));
+    assert!(log.contains("target now 1400 bit/s"), "{log}");
+    // Each window within the limit of the highest target in force during it.
+    assert_eq!(e["window_violations"], 0, "{e}");
+    assert_eq!(e["window_10s_violations"], 0, "{e}");
+    // Everything still arrives, later.
+    assert_eq!(json(&stats)["frames"], 180);
+}
+
 #[test]
 fn a_receiver_that_starts_late_picks_the_call_up() {
     let dir = temp_dir("call", "late");
     let k = keys(&dir);
     // Three times the clip: a three-second call.
-    let long = dir.join("long.y4m");
-    let clip_bytes = std::fs::read(clip()).unwrap();
-    let header_end = clip_bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
-    let mut bytes = clip_bytes.clone();
-    for _ in 0..2 {
-        bytes.extend_from_slice(&clip_bytes[header_end..]);
-    }
-    std::fs::write(&long, bytes).unwrap();
+    let long = repeated_clip(&dir, 3);
     // Reserve a port for the receiver, free it, and call it before it listens.
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()

@@ -87,6 +87,9 @@ pub struct RateController {
     /// Bits emitted per frame slot, the last `window` slots.
     slots: VecDeque<u64>,
     slot_sum: u64,
+    /// The window limit in force at each of those slots (it changes when the target
+    /// does, [`RateController::set_target_bps`]): a window is held to the highest.
+    slot_limits: VecDeque<f64>,
     /// Unspent bits (emitted bits charged at emission).
     bucket: f64,
     bucket_cap: f64,
@@ -128,6 +131,7 @@ impl RateController {
             window,
             slots: VecDeque::with_capacity(window),
             slot_sum: 0,
+            slot_limits: VecDeque::with_capacity(window),
             bucket: 0.5 * bucket_cap,
             bucket_cap,
             log_lambda: 0.0,
@@ -325,6 +329,7 @@ impl RateController {
     pub fn record_extra(&mut self, bits: u64) {
         if self.slots.is_empty() {
             self.slots.push_back(0);
+            self.slot_limits.push_back(self.report.window_limit_bits);
         }
         self.add_bits(bits);
     }
@@ -337,7 +342,12 @@ impl RateController {
         self.bucket -= bits as f64;
         self.report.total_bits += bits;
         self.report.max_window_bits = self.report.max_window_bits.max(self.slot_sum);
-        if bits > 0 && self.slot_sum as f64 > self.report.window_limit_bits {
+        let limit = self
+            .slot_limits
+            .iter()
+            .copied()
+            .fold(self.report.window_limit_bits, f64::max);
+        if bits > 0 && self.slot_sum as f64 > limit {
             self.report.window_violations += 1;
         }
     }
@@ -367,8 +377,10 @@ impl RateController {
         if self.slots.len() >= self.window {
             let old = self.slots.pop_front().unwrap_or(0);
             self.slot_sum -= old;
+            self.slot_limits.pop_front();
         }
         self.slots.push_back(0);
+        self.slot_limits.push_back(self.report.window_limit_bits);
     }
 
     /// Decide, push and record one frame.

@@ -28,6 +28,10 @@ pub struct PathConfig {
     pub blackout: Option<(Duration, Duration)>,
     /// Losses (random and bursts) in both directions; else only sender → receiver.
     pub both_directions: bool,
+    /// A bottleneck sender → receiver from `start` after the first datagram on: bits per
+    /// second of UDP payload, with an unbounded queue before it (a path that cannot
+    /// carry the rate: the queue, and with it the round trip, grows).
+    pub bottleneck: Option<(Duration, f64)>,
     /// Datagrams (both ways together) let through untouched before losses start: a
     /// test about repair rather than about a handshake that takes several tries.
     pub pass_first: u64,
@@ -45,6 +49,7 @@ impl Default for PathConfig {
             blackout: None,
             both_directions: true,
             pass_first: 0,
+            bottleneck: None,
             seed: 1,
         }
     }
@@ -173,6 +178,8 @@ fn run(
     let mut first: Option<Instant> = None;
     let mut burst_left = [0u32; 2];
     let mut seen = 0u64;
+    // When the bottleneck's link is free again.
+    let mut link_free: Option<Instant> = None;
     let mut buf = vec![0u8; 65536];
     while !stop.load(Ordering::Relaxed) {
         let mut busy = false;
@@ -230,6 +237,14 @@ fn run(
                 continue;
             }
             let mut due = now + config.delay;
+            if let (true, Some((from, bps))) = (forward, config.bottleneck) {
+                if now >= start + from {
+                    let begin = link_free.map_or(now, |f| f.max(now));
+                    let end = begin + Duration::from_secs_f64(n as f64 * 8.0 / bps);
+                    link_free = Some(end);
+                    due = end + config.delay;
+                }
+            }
             if config.reorder > 0.0 && rng.unit() < config.reorder {
                 due += config.reorder_delay;
                 if let Ok(mut s) = stats.lock() {

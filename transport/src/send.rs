@@ -83,6 +83,8 @@ pub struct SendReport {
     /// Bytes of stream packets handed to the transport after the handshake (the
     /// payload that the wire rate is measured against) and datagram payloads.
     pub payload_bytes_after_handshake: u64,
+    /// The target rate as the path made it (seconds since the connection began, bit/s).
+    pub rate_changes: Vec<(f64, f64)>,
 }
 
 pub(crate) enum Outgoing {
@@ -521,6 +523,7 @@ pub(crate) async fn serve(
                     send_event(SenderEvent::MaxPacketBytes(packet_limit));
                 }
                 if let Some(b) = follower.sample(stats.path.rtt, started.elapsed()) {
+                    report.rate_changes.push((started.elapsed().as_secs_f64(), b));
                     send_event(SenderEvent::Bitrate(b));
                 }
             }
