@@ -59,6 +59,12 @@ pub enum ListenEvent {
         from: SocketAddr,
         why: String,
     },
+    /// A sender that refused this side's certificate (it expects another fingerprint);
+    /// the listener goes on.
+    RefusedByPeer {
+        from: SocketAddr,
+        why: String,
+    },
     /// A sender that was not let in; the listener goes on.
     Refused {
         from: SocketAddr,
@@ -204,10 +210,9 @@ pub(crate) fn refusal_or_failure(
             fingerprint,
             why: "its certificate is not in the --allow list".into(),
         },
-        _ if crate::quic::is_tls_refusal(e) => ListenEvent::Refused {
+        _ if crate::quic::is_tls_refusal(e) => ListenEvent::RefusedByPeer {
             from,
-            fingerprint,
-            why: format!("the sender refused this receiver's certificate ({e})"),
+            why: e.to_string(),
         },
         _ => ListenEvent::AttemptFailed {
             from,

@@ -222,7 +222,7 @@ async fn run(
             report.unsent_datagrams = call.unsent_datagrams;
             report.wire = closed_wire;
             if report.connections == 0 {
-                return Err(TransportError::ConnectTimeout {
+                return Err(TransportError::EndedBeforeConnect {
                     addr: addr_text,
                     seconds: start.elapsed().as_secs_f64(),
                 });
@@ -400,9 +400,32 @@ pub(crate) async fn serve(
 ) -> Result<Served, TransportError> {
     let addr = conn.remote_address();
     let dropped = |e: &dyn std::fmt::Display| Served::Dropped(e.to_string());
+    // TLS 1.3: the listener checks our certificate after our side of the handshake is
+    // done, so "connected" waits for its confirmation (HANDSHAKE_DONE), and a refusal
+    // shows as a close: either way, at once.
+    let refused = || {
+        conn.close_reason()
+            .filter(is_tls_refusal)
+            .map(|_| TransportError::NotAllowed {
+                addr: addr.to_string(),
+                ours,
+            })
+    };
+    let confirmed = async {
+        // (A listening side, in a two-way call, sends the HANDSHAKE_DONE instead.)
+        let done =
+            |s: quinn::ConnectionStats| s.frame_rx.handshake_done + s.frame_tx.handshake_done;
+        while done(conn.stats()) == 0 && conn.close_reason().is_none() {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+    };
+    let _ = tokio::time::timeout(crate::quic::IDLE_TIMEOUT, confirmed).await;
+    if let Some(e) = refused() {
+        return Err(e);
+    }
     let (mut send, mut recv) = match conn.open_bi().await {
         Ok(s) => s,
-        Err(e) => return Ok(dropped(&e)),
+        Err(e) => return refused().map_or(Ok(dropped(&e)), Err),
     };
     let (hello, join) = call.connected();
     report.stream_packets += hello
@@ -411,7 +434,7 @@ pub(crate) async fn serve(
         .count() as u64;
     for m in hello {
         if let Err(e) = send.write_all(&m.encode()).await {
-            return Ok(dropped(&e));
+            return refused().map_or(Ok(dropped(&e)), Err);
         }
     }
     send_event(SenderEvent::Connected { addr, peer, join });
@@ -423,13 +446,13 @@ pub(crate) async fn serve(
             Route::Stream(bytes) => {
                 report.stream_packets += 1;
                 if let Err(e) = send.write_all(&bytes).await {
-                    return Ok(dropped(&e));
+                    return refused().map_or(Ok(dropped(&e)), Err);
                 }
             }
             Route::Datagram(bytes) => {
                 report.datagrams += 1;
                 if let Err(e) = conn.send_datagram(bytes.into()) {
-                    return Ok(dropped(&e));
+                    return refused().map_or(Ok(dropped(&e)), Err);
                 }
             }
         }
@@ -461,13 +484,13 @@ pub(crate) async fn serve(
                         Route::Stream(bytes) => {
                             report.stream_packets += 1;
                             if let Err(e) = send.write_all(&bytes).await {
-                                return Ok(dropped(&e));
+                                return refused().map_or(Ok(dropped(&e)), Err);
                             }
                         }
                         Route::Datagram(bytes) => {
                             report.datagrams += 1;
                             if let Err(e) = conn.send_datagram(bytes.into()) {
-                                return Ok(dropped(&e));
+                                return refused().map_or(Ok(dropped(&e)), Err);
                             }
                         }
                     }
@@ -501,9 +524,9 @@ pub(crate) async fn serve(
                     // The receiver closed its side: it wants nothing more. Wait for the
                     // connection to end.
                     let e = conn.closed().await;
-                    return Ok(dropped(&e));
+                    return refused().map_or(Ok(dropped(&e)), Err);
                 }
-                Err(e) => return Ok(dropped(&e)),
+                Err(e) => return refused().map_or(Ok(dropped(&e)), Err),
             },
             _ = tick.tick() => {
                 let stats = conn.stats();
@@ -536,7 +559,7 @@ pub(crate) async fn serve(
                         ours,
                     });
                 }
-                return Ok(dropped(&e));
+                return refused().map_or(Ok(dropped(&e)), Err);
             }
         }
     }

@@ -105,6 +105,13 @@ pub fn listen(
                         );
                         continue;
                     }
+                    ListenEvent::RefusedByPeer { from, why } => {
+                        eprintln!(
+                            "decode: the sender at {from} refused this receiver's certificate (it \
+                             expects another fingerprint: check its --peer) ({why}); still listening"
+                        );
+                        continue;
+                    }
                     ListenEvent::AttemptFailed { from, why } => {
                         eprintln!("decode: a connection attempt from {from} failed ({why}); still listening");
                         continue;

@@ -297,6 +297,10 @@ fn run(args: &Args) -> Result<bool, Failure> {
                     "call: refused {from} ({}): {why}; still waiting",
                     fingerprint.map_or("no certificate".into(), |f| f.to_string())
                 ),
+                ListenEvent::RefusedByPeer { from, why } => eprintln!(
+                    "call: {from} refused this side's certificate (it expects another \
+                     fingerprint: check its --peer) ({why}); still waiting"
+                ),
                 ListenEvent::AttemptFailed { from, why } => {
                     eprintln!(
                         "call: a connection attempt from {from} failed ({why}); still waiting"
