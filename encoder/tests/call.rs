@@ -306,6 +306,12 @@ fn refused_peers_hear_why_and_the_receiver_keeps_listening() {
         e.contains(&k.receiver_fp) && e.contains(&format!("not the expected {stranger_fp}")),
         "{e}"
     );
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        r.log().contains("refused this receiver's certificate"),
+        "{}",
+        r.log()
+    );
     assert!(
         r.child.try_wait().unwrap().is_none(),
         "the receiver must keep listening"
