@@ -1013,6 +1013,29 @@ fn a_two_way_call_between_two_processes_decodes_both_directions() {
             "{side}: {me}"
         );
     }
+    // A call to nobody ends with one line, not a hang.
+    let closed = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let start = Instant::now();
+    let o = run_bounded(
+        {
+            let mut c = Command::new(&call_bin);
+            c.args([&clip(), "--calibration", &calibration()])
+                .args(["--connect", &closed.to_string(), "--peer", &a_fp, "--key"])
+                .arg(&b_key)
+                .args(["-o", "/dev/null", "--connect-timeout", "1"])
+                .stdin(Stdio::null());
+            c
+        },
+        Duration::from_secs(20),
+        "call to nobody did not end",
+    );
+    let e = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("receiver answered"), "{e}");
+    assert!(start.elapsed() < Duration::from_secs(10));
     // What a saw is b's stream decoded: the same as decoding a file of the clip, frame
     // for frame, up to where b hung up (its last packet may differ).
     let file_stream = dir.join("file.fcdc");

@@ -23,6 +23,10 @@ pub enum Route {
 /// from a file; later, it joins the call under way.
 pub const OFFLINE_BACKLOG: Duration = Duration::from_secs(1);
 
+/// How long a requested Refresh is waited for before another may be asked (the encoder
+/// sends one within a packet interval when it can).
+pub const REFRESH_ANSWER: Duration = Duration::from_secs(2);
+
 #[derive(Debug, Default)]
 pub struct CallState {
     /// The stream packets a newcomer needs, in the order they were made.
@@ -39,8 +43,8 @@ pub struct CallState {
     reliable: u64,
     /// Number of the last Refresh datagram sent on this connection.
     last_refresh: Option<u64>,
-    /// A Refresh was asked of the encoder and has not gone out yet.
-    refresh_pending: bool,
+    /// When a Refresh was asked of the encoder that has not gone out yet.
+    refresh_pending: Option<Duration>,
     /// Datagram packets made while no connection could take them.
     pub unsent_datagrams: u64,
 }
@@ -117,7 +121,7 @@ impl CallState {
             });
             self.reliable += 1;
         }
-        self.refresh_pending = join;
+        self.refresh_pending = None;
         (m, join)
     }
 
@@ -130,6 +134,11 @@ impl CallState {
         };
         let fits = packet.len() + DatagramHeader::overhead(header.number, header.reliable_before)
             <= max_datagram;
+        if packet.first() == Some(&REFRESH) {
+            // A Refresh covers every loss before it, whichever way it goes.
+            self.last_refresh = Some(self.datagrams);
+            self.refresh_pending = None;
+        }
         if reliable || !fits {
             self.remember(packet);
             self.reliable += 1;
@@ -145,10 +154,6 @@ impl CallState {
             );
         }
         self.made_datagrams = true;
-        if packet.first() == Some(&REFRESH) {
-            self.last_refresh = Some(self.datagrams);
-            self.refresh_pending = false;
-        }
         self.datagrams += 1;
         Route::Datagram(header.frame(packet))
     }
@@ -164,25 +169,34 @@ impl CallState {
         }
     }
 
-    /// The receiver gave up datagrams `first..first + count`: whether the encoder must
-    /// send a Refresh (not when one went out after them, or is on its way).
-    pub fn lost(&mut self, first: u64, count: u64) -> bool {
+    /// The receiver gave up datagrams `first..first + count` (at `now`): whether the
+    /// encoder must send a Refresh (not when one went out after them, or is on its way).
+    pub fn lost(&mut self, first: u64, count: u64, now: Duration) -> bool {
         let last_lost = first.saturating_add(count.saturating_sub(1));
         let covered = self.last_refresh.is_some_and(|r| r > last_lost);
-        self.wants_refresh(!covered)
+        self.wants_refresh(!covered, now)
     }
 
     /// QUIC declared a packet of ours lost (it could not say which): a Refresh unless
     /// one is on its way.
-    pub fn quic_loss(&mut self) -> bool {
-        self.wants_refresh(true)
+    pub fn quic_loss(&mut self, now: Duration) -> bool {
+        self.wants_refresh(true, now)
     }
 
-    fn wants_refresh(&mut self, needed: bool) -> bool {
-        if !needed || self.refresh_pending {
+    /// A joining receiver needs a Refresh at once.
+    pub fn joined(&mut self, now: Duration) -> bool {
+        self.wants_refresh(true, now)
+    }
+
+    fn wants_refresh(&mut self, needed: bool, now: Duration) -> bool {
+        // A request the encoder did not answer (no stream yet) does not block the next.
+        let pending = self
+            .refresh_pending
+            .is_some_and(|t| now.saturating_sub(t) < REFRESH_ANSWER);
+        if !needed || pending {
             return false;
         }
-        self.refresh_pending = true;
+        self.refresh_pending = Some(now);
         true
     }
 }
@@ -200,6 +214,8 @@ pub struct RateFollower {
     min_rtt: Option<Duration>,
     /// Since when the round trip has been inflated.
     queued_since: Option<Duration>,
+    /// Since when it has not been (the climb back counts from here).
+    calm_since: Duration,
     last_change: Duration,
 }
 
@@ -214,6 +230,7 @@ impl RateFollower {
             current: user_bps,
             min_rtt: None,
             queued_since: None,
+            calm_since: Duration::ZERO,
             last_change: Duration::ZERO,
         }
     }
@@ -237,10 +254,11 @@ impl RateFollower {
                 return self.change((self.current * 0.7).max(self.floor), now);
             }
         } else {
-            self.queued_since = None;
-            if now.saturating_sub(self.last_change) >= Duration::from_secs(10)
-                && self.current < self.user
-            {
+            if self.queued_since.take().is_some() {
+                self.calm_since = now;
+            }
+            let calm = now.saturating_sub(self.calm_since.max(self.last_change));
+            if calm >= Duration::from_secs(10) && self.current < self.user {
                 return self.change((self.current * 1.25).min(self.user), now);
             }
         }
@@ -340,12 +358,23 @@ mod tests {
         for _ in 0..3 {
             c.route(&packet(0x45, 0), false, 1200);
         }
-        assert!(c.lost(1, 1));
+        let t = Duration::from_millis;
+        assert!(c.lost(1, 1, t(0)));
         // Asked already, not yet sent: no second request.
-        assert!(!c.quic_loss());
+        assert!(!c.quic_loss(t(100)));
         c.route(&packet(REFRESH, 0), false, 1200); // number 3
-        assert!(!c.lost(2, 1), "the Refresh came after it");
-        assert!(c.lost(3, 1), "the Refresh itself was lost");
+        assert!(!c.lost(2, 1, t(200)), "the Refresh came after it");
+        assert!(c.lost(3, 1, t(300)), "the Refresh itself was lost");
+        // Unanswered (the encoder had no stream yet): asked again after a while.
+        assert!(!c.quic_loss(t(1000)));
+        assert!(c.quic_loss(t(2400)));
+        // A Refresh too large for a datagram goes on the stream and still counts.
+        assert!(matches!(
+            c.route(&[REFRESH; 100], false, 50),
+            Route::Stream(_)
+        ));
+        assert!(!c.lost(3, 1, t(2500)));
+        assert!(c.quic_loss(t(2600)));
     }
 
     #[test]
@@ -366,7 +395,9 @@ mod tests {
         assert_eq!(f.sample(ms(400), s(13)), None);
         // The queue drains; 10 s later the rate climbs back.
         assert_eq!(f.sample(ms(20), s(15)), None);
-        assert_eq!(f.sample(ms(20), s(21)), Some(375.0));
+        // Ten seconds without a queue, counted from when it drained.
+        assert_eq!(f.sample(ms(20), s(21)), None);
+        assert_eq!(f.sample(ms(20), s(25)), Some(375.0));
         assert_eq!(f.target(), 375.0);
     }
 }

@@ -8,7 +8,7 @@
 //! [`Listener`]: crate::Listener
 
 use crate::call::{CallState, RateFollower};
-use crate::listen::{inbound, refusal_or_failure};
+use crate::listen::{inbound, refusal_or_failure, HANDSHAKE_WAIT};
 use crate::quic::{client_config, endpoint_config, server_config};
 use crate::send::{resolve, seen_fingerprint, serve, Attempt, Outgoing, Served};
 use crate::verify::Seen;
@@ -191,7 +191,12 @@ async fn run(
             };
             match attempt.run(&mut call, &mut outgoing).await? {
                 Some(pair) => pair,
-                None => return Ok((SendReport::default(), None)),
+                None => {
+                    return Err(TransportError::EndedBeforeConnect {
+                        addr: text.clone(),
+                        seconds: start.elapsed().as_secs_f64(),
+                    })
+                }
             }
         }
         (None, None) => {
@@ -209,7 +214,14 @@ async fn run(
                             call.offline(&data, reliable, start.elapsed());
                             continue;
                         }
-                        Some(Outgoing::End) | None => return Ok((SendReport::default(), None)),
+                        Some(Outgoing::End) | None => {
+                            return Err(TransportError::EndedBeforeConnect {
+                                addr: endpoint
+                                    .local_addr()
+                                    .map_or_else(|_| "this side".into(), |a| a.to_string()),
+                                seconds: start.elapsed().as_secs_f64(),
+                            })
+                        }
                     }
                 }
             };
@@ -217,10 +229,16 @@ async fn run(
                 return Err(TransportError::Io("the endpoint closed".into()));
             };
             let from = incoming_conn.remote_address();
-            match incoming_conn.await {
-                Ok(c) => break (endpoint, c),
-                Err(e) => {
+            match tokio::time::timeout(HANDSHAKE_WAIT, incoming_conn).await {
+                Ok(Ok(c)) => break (endpoint, c),
+                Ok(Err(e)) => {
                     let _ = incoming.send(refusal_or_failure(from, &e, &seen, &options.peers));
+                }
+                Err(_) => {
+                    let _ = incoming.send(ListenEvent::AttemptFailed {
+                        from,
+                        why: format!("no handshake within {} s", HANDSHAKE_WAIT.as_secs()),
+                    });
                 }
             }
         },

@@ -21,7 +21,7 @@ pub enum TransportError {
     #[error("no receiver answered at {addr} within {seconds:.0} s (is `decode --listen` running there, and the port open?)")]
     ConnectTimeout { addr: String, seconds: f64 },
     /// The stream ended (a short file) before any receiver answered.
-    #[error("the stream ended after {seconds:.1} s, before a receiver answered at {addr} (is `decode --listen` running there, and the port open?)")]
+    #[error("the stream ended after {seconds:.1} s, before a connection with the other side at {addr}: no receiver answered (is `decode --listen` or `call --listen` running there, and the port open?)")]
     EndedBeforeConnect { addr: String, seconds: f64 },
     /// Our pinned fingerprint did not match the receiver's certificate.
     #[error("the receiver at {addr} has certificate {got}, not the expected {expected}: refused (check --peer)")]

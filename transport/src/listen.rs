@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 /// reordered one comes within a few milliseconds on real paths; a loss costs this much
 /// delay before its repair is asked for.
 pub const DEFAULT_REORDER_WINDOW: Duration = Duration::from_millis(60);
+/// A handshake that does not complete within this is dropped.
+pub(crate) const HANDSHAKE_WAIT: Duration = Duration::from_secs(3);
 /// A sender that connects but opens no media stream within this is dropped.
 const STREAM_WAIT: Duration = Duration::from_secs(5);
 
@@ -166,10 +168,19 @@ async fn serve(
         if let Ok(mut s) = seen.lock() {
             *s = None;
         }
-        let conn = match incoming.await {
-            Ok(c) => c,
-            Err(e) => {
+        // Bounded: a host that starts a handshake and goes silent holds the listener
+        // (one handshake at a time) for this long at most.
+        let conn = match tokio::time::timeout(HANDSHAKE_WAIT, incoming).await {
+            Ok(Ok(c)) => c,
+            Ok(Err(e)) => {
                 let _ = events.send(refusal_or_failure(from, &e, &seen, &options.allow));
+                continue;
+            }
+            Err(_) => {
+                let _ = events.send(ListenEvent::AttemptFailed {
+                    from,
+                    why: format!("no handshake within {} s", HANDSHAKE_WAIT.as_secs()),
+                });
                 continue;
             }
         };
@@ -318,6 +329,11 @@ pub(crate) async fn inbound(
             _ = sleep => {}
         }
         deliver(&mut reassembly, events, &mut send, now).await;
+        if let Some(why) = reassembly.violation() {
+            let why = format!("the sender broke the transport protocol: {why}");
+            conn.close(4u32.into(), b"protocol violation");
+            return end(false, why, &reassembly);
+        }
         if reassembly.is_complete() {
             let _ = send.finish();
             if close {

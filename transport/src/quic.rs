@@ -124,14 +124,19 @@ pub(crate) fn server_config(
     Ok(c)
 }
 
-/// A TLS alert carried in a QUIC close (RFC 9001 §4.8: error code 0x100 + alert):
-/// how a refused certificate shows at the other end.
+/// A certificate alert carried in a QUIC close (RFC 9001 §4.8: error code 0x100 +
+/// alert): how a refused certificate shows at either end. Other alerts (a protocol
+/// version or ALPN another release speaks) are not refusals.
 pub(crate) fn is_tls_refusal(e: &quinn::ConnectionError) -> bool {
     let code = match e {
         quinn::ConnectionError::TransportError(t) => t.code,
         quinn::ConnectionError::ConnectionClosed(c) => c.error_code,
         _ => return false,
     };
-    let v = u64::from(code);
-    (0x100..0x200).contains(&v)
+    // bad_certificate 42 … certificate_unknown 46, unknown_ca 48, access_denied 49
+    // (rustls's for a verifier's refusal), certificate_required 116.
+    matches!(
+        u64::from(code).checked_sub(0x100),
+        Some(42..=46 | 48 | 49 | 116)
+    )
 }

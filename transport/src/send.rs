@@ -457,7 +457,7 @@ pub(crate) async fn serve(
             }
         }
     }
-    if join {
+    if join && call.joined(Duration::ZERO) {
         report.refresh_requests += 1;
         send_event(SenderEvent::RefreshWanted {
             why: "a receiver joined the call",
@@ -513,7 +513,7 @@ pub(crate) async fn serve(
                     feedback.feed(&buf[..n]);
                     while let Some(m) = feedback.poll()? {
                         if let Message::Lost { first, count } = m {
-                            if call.lost(first, count) {
+                            if call.lost(first, count, started.elapsed()) {
                                 report.refresh_requests += 1;
                                 send_event(SenderEvent::RefreshWanted { why: "the receiver lost a packet" });
                             }
@@ -532,7 +532,7 @@ pub(crate) async fn serve(
                 let stats = conn.stats();
                 if stats.path.lost_packets > lost_seen {
                     lost_seen = stats.path.lost_packets;
-                    if call.quic_loss() {
+                    if call.quic_loss(started.elapsed()) {
                         report.refresh_requests += 1;
                         send_event(SenderEvent::RefreshWanted { why: "a packet was lost" });
                     }

@@ -273,8 +273,20 @@ fn run(args: &Args) -> Result<bool, Failure> {
         } else {
             std::thread::sleep(Duration::from_millis(5));
         }
-        // The other side.
-        while let Ok(event) = incoming.try_recv() {
+        // The other side. The call's thread gone (a refusal, no answer, the other side
+        // not ending its stream in time) ends it as well.
+        loop {
+            let event = match incoming.try_recv() {
+                Ok(e) => e,
+                Err(crossbeam_channel::TryRecvError::Empty) => break,
+                Err(crossbeam_channel::TryRecvError::Disconnected) => {
+                    if !their_stream_ended {
+                        their_stream_ended = true;
+                        decoder.end_of_input();
+                    }
+                    break;
+                }
+            };
             match event {
                 ListenEvent::CallStarted { from, peer, join } => {
                     if !args.common.quiet {
@@ -334,10 +346,8 @@ fn run(args: &Args) -> Result<bool, Failure> {
         if our_stream_ended && their_stream_ended {
             break;
         }
-        if our_stream_ended && interrupt::interrupted() && interrupted {
-            // A second Ctrl-C: leave now.
-            break;
-        }
+        // After a Ctrl-C the other side is told (our Bye) and hangs up too; a second
+        // Ctrl-C stops at once (`interrupt`).
     }
     let (dropped, ended) = capture.finish();
     let source_error = match ended {
