@@ -229,6 +229,18 @@ impl IdentityArgs {
     }
 }
 
+/// The video format a stream header describes (what a decoder's sinks and window are
+/// opened with).
+pub fn video_format(h: &facecodec_protocol::Header) -> facecodec_video::VideoFormat {
+    facecodec_video::VideoFormat {
+        width: h.width as usize,
+        height: h.height as usize,
+        fps: h.fps,
+        pixel_aspect: h.pixel_aspect,
+        siting: h.chroma_siting,
+    }
+}
+
 /// Parses a fingerprint option (`--peer`, `--allow`).
 pub fn fingerprint(text: &str) -> Result<facecodec_transport::Fingerprint, String> {
     text.parse()

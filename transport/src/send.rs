@@ -313,57 +313,61 @@ impl Attempt<'_> {
                     why: e.to_string(),
                 })?;
             // First the listener's answer (its handshake data), within ATTEMPT.
-            let answered = {
-                let heard = tokio::time::timeout(ATTEMPT, connecting.handshake_data());
-                tokio::pin!(heard);
-                loop {
-                    tokio::select! {
-                        result = &mut heard => break result,
-                        message = incoming.recv() => match message {
-                            Some(Outgoing::Packet { data, reliable }) => {
-                                call.offline(&data, reliable, self.start.elapsed())
-                            }
-                            Some(Outgoing::End) | None => return Ok(None),
-                        },
-                    }
-                }
+            let heard = tokio::time::timeout(ATTEMPT, connecting.handshake_data());
+            let Some(answered) = self.meanwhile(heard, call, incoming).await else {
+                return Ok(None);
             };
             match answered {
                 Err(_) => continue, // nobody there yet: a new attempt, a new port
                 Ok(Err(e)) => {
-                    if let Some(refusal) = self.refusal(&e) {
-                        return Err(refusal);
-                    }
-                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    self.failed(&e).await?;
                     continue;
                 }
                 Ok(Ok(_)) => {}
             }
             // Then the rest of the handshake.
             let done = tokio::time::timeout(crate::quic::IDLE_TIMEOUT, connecting);
-            tokio::pin!(done);
-            let result = loop {
-                tokio::select! {
-                    result = &mut done => break result,
-                    message = incoming.recv() => match message {
-                        Some(Outgoing::Packet { data, reliable }) => {
-                            call.offline(&data, reliable, self.start.elapsed())
-                        }
-                        Some(Outgoing::End) | None => return Ok(None),
-                    },
-                }
+            let Some(result) = self.meanwhile(done, call, incoming).await else {
+                return Ok(None);
             };
             match result {
                 Ok(Ok(conn)) => return Ok(Some((endpoint, conn))),
-                Ok(Err(e)) => {
-                    if let Some(refusal) = self.refusal(&e) {
-                        return Err(refusal);
-                    }
-                    tokio::time::sleep(Duration::from_millis(100)).await;
-                }
+                Ok(Err(e)) => self.failed(&e).await?,
                 Err(_) => {}
             }
         }
+    }
+
+    /// Drives `step` while the encoder's packets go to the backlog and replay; None
+    /// when the encoder ended first.
+    async fn meanwhile<F: std::future::Future>(
+        &self,
+        step: F,
+        call: &mut CallState,
+        incoming: &mut mpsc::UnboundedReceiver<Outgoing>,
+    ) -> Option<F::Output> {
+        tokio::pin!(step);
+        loop {
+            tokio::select! {
+                result = &mut step => return Some(result),
+                message = incoming.recv() => match message {
+                    Some(Outgoing::Packet { data, reliable }) => {
+                        call.offline(&data, reliable, self.start.elapsed())
+                    }
+                    Some(Outgoing::End) | None => return None,
+                },
+            }
+        }
+    }
+
+    /// A failed attempt: a refusal ends the connecting (no retry); anything else is
+    /// tried again shortly.
+    async fn failed(&self, e: &quinn::ConnectionError) -> Result<(), TransportError> {
+        if let Some(refusal) = self.refusal(e) {
+            return Err(refusal);
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        Ok(())
     }
 
     /// The refusal a failed handshake means, if it was one (no retry then).

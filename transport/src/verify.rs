@@ -22,6 +22,13 @@ fn remember(seen: &Seen, f: Fingerprint) {
     }
 }
 
+/// The provider's signature algorithms: both verifiers check the peer's handshake
+/// signatures with them (the certificate's key is proven; only the chain is replaced by
+/// the pin).
+fn algorithms(provider: &CryptoProvider) -> &rustls::crypto::WebPkiSupportedAlgorithms {
+    &provider.signature_verification_algorithms
+}
+
 fn refused() -> rustls::Error {
     rustls::Error::InvalidCertificate(CertificateError::ApplicationVerificationFailure)
 }
@@ -57,12 +64,7 @@ impl ServerCertVerifier for PinnedReceiver {
         cert: &CertificateDer<'_>,
         dss: &DigitallySignedStruct,
     ) -> Result<HandshakeSignatureValid, rustls::Error> {
-        verify_tls12_signature(
-            message,
-            cert,
-            dss,
-            &self.provider.signature_verification_algorithms,
-        )
+        verify_tls12_signature(message, cert, dss, algorithms(&self.provider))
     }
 
     fn verify_tls13_signature(
@@ -71,18 +73,11 @@ impl ServerCertVerifier for PinnedReceiver {
         cert: &CertificateDer<'_>,
         dss: &DigitallySignedStruct,
     ) -> Result<HandshakeSignatureValid, rustls::Error> {
-        verify_tls13_signature(
-            message,
-            cert,
-            dss,
-            &self.provider.signature_verification_algorithms,
-        )
+        verify_tls13_signature(message, cert, dss, algorithms(&self.provider))
     }
 
     fn supported_verify_schemes(&self) -> Vec<SignatureScheme> {
-        self.provider
-            .signature_verification_algorithms
-            .supported_schemes()
+        algorithms(&self.provider).supported_schemes()
     }
 }
 
@@ -123,12 +118,7 @@ impl ClientCertVerifier for AllowedSenders {
         cert: &CertificateDer<'_>,
         dss: &DigitallySignedStruct,
     ) -> Result<HandshakeSignatureValid, rustls::Error> {
-        verify_tls12_signature(
-            message,
-            cert,
-            dss,
-            &self.provider.signature_verification_algorithms,
-        )
+        verify_tls12_signature(message, cert, dss, algorithms(&self.provider))
     }
 
     fn verify_tls13_signature(
@@ -137,17 +127,10 @@ impl ClientCertVerifier for AllowedSenders {
         cert: &CertificateDer<'_>,
         dss: &DigitallySignedStruct,
     ) -> Result<HandshakeSignatureValid, rustls::Error> {
-        verify_tls13_signature(
-            message,
-            cert,
-            dss,
-            &self.provider.signature_verification_algorithms,
-        )
+        verify_tls13_signature(message, cert, dss, algorithms(&self.provider))
     }
 
     fn supported_verify_schemes(&self) -> Vec<SignatureScheme> {
-        self.provider
-            .signature_verification_algorithms
-            .supported_schemes()
+        algorithms(&self.provider).supported_schemes()
     }
 }

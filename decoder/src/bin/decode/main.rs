@@ -45,13 +45,7 @@ impl Sinks {
     ) -> Result<Option<(u64, candide::Frame)>, Failure> {
         match out {
             Decoded::Header(h) => {
-                let format = VideoFormat {
-                    width: h.width as usize,
-                    height: h.height as usize,
-                    fps: h.fps,
-                    pixel_aspect: h.pixel_aspect,
-                    siting: h.chroma_siting,
-                };
+                let format = facecodec_cli::video_format(&h);
                 if self.format.is_none() {
                     if let Some(p) = &args.reference {
                         self.reference = Some(Reference::open(p, &h, &format));

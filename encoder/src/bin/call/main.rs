@@ -435,13 +435,7 @@ impl Received {
     fn take(&mut self, out: Decoded) -> Result<(), Failure> {
         match out {
             Decoded::Header(h) => {
-                let format = VideoFormat {
-                    width: h.width as usize,
-                    height: h.height as usize,
-                    fps: h.fps,
-                    pixel_aspect: h.pixel_aspect,
-                    siting: h.chroma_siting,
-                };
+                let format = facecodec_cli::video_format(&h);
                 self.format = Some(format);
                 if self.view_wanted && self.view.is_none() {
                     let mut v = View::new(
