@@ -32,6 +32,12 @@ pub enum QualityError {
         width: usize,
         height: usize,
     },
+    #[error("frame {index}: a face mask of {mask} pels for a frame of {pixels}")]
+    MaskSize {
+        index: u64,
+        mask: usize,
+        pixels: usize,
+    },
 }
 
 /// The face region of original frames: the filled face oval of the 468-point mesh.
@@ -95,9 +101,20 @@ pub struct QualitySummary {
     pub hold_face_psnr_db: Option<f64>,
 }
 
+/// Where the face masks come from.
+enum Masks {
+    /// Found by the meter on each original frame.
+    Mesh(FaceRegion),
+    /// Given by the caller with each frame ([`QualityMeter::add_masked`]): the same
+    /// [`FaceRegion`] masks, found once and shared by many decodes of one original.
+    Given,
+    /// No face figures.
+    Unmeasured,
+}
+
 /// Accumulates the figures frame by frame, decoded against original.
 pub struct QualityMeter {
-    region: Option<FaceRegion>,
+    masks: Masks,
     per_frame: Vec<FrameQuality>,
     frame_sum: f64,
     face_sum: f64,
@@ -115,17 +132,25 @@ pub struct QualityMeter {
 impl QualityMeter {
     /// With the face region (loads the face networks).
     pub fn new(format: &VideoFormat) -> Result<QualityMeter, QualityError> {
-        Ok(QualityMeter::with_region(Some(FaceRegion::new(format)?)))
+        Ok(QualityMeter::with_masks(Masks::Mesh(FaceRegion::new(
+            format,
+        )?)))
     }
 
     /// Without a face region: the face figures stay None.
     pub fn frame_only() -> QualityMeter {
-        QualityMeter::with_region(None)
+        QualityMeter::with_masks(Masks::Unmeasured)
     }
 
-    fn with_region(region: Option<FaceRegion>) -> QualityMeter {
+    /// With face masks the caller found with a [`FaceRegion`] on the originals and
+    /// passes to [`QualityMeter::add_masked`] (a sweep decodes one original many times).
+    pub fn given_masks() -> QualityMeter {
+        QualityMeter::with_masks(Masks::Given)
+    }
+
+    fn with_masks(masks: Masks) -> QualityMeter {
         QualityMeter {
-            region,
+            masks,
             per_frame: Vec::new(),
             frame_sum: 0.0,
             face_sum: 0.0,
@@ -147,6 +172,32 @@ impl QualityMeter {
         decoded: &Frame,
         original: &Frame,
     ) -> Result<FrameQuality, QualityError> {
+        let mask = match &mut self.masks {
+            Masks::Mesh(r) => r.mask(original)?,
+            Masks::Given | Masks::Unmeasured => None,
+        };
+        self.add_masked(index, decoded, original, mask.as_deref())
+    }
+
+    /// Adds frame `index` with the face mask of its original (None: no face on it), as
+    /// [`FaceRegion::mask`] found it. A meter made by [`QualityMeter::frame_only`]
+    /// ignores the mask.
+    pub fn add_masked(
+        &mut self,
+        index: u64,
+        decoded: &Frame,
+        original: &Frame,
+        mask: Option<&[u8]>,
+    ) -> Result<FrameQuality, QualityError> {
+        let measured = !matches!(self.masks, Masks::Unmeasured);
+        let mask = mask.filter(|_| measured);
+        if let Some(m) = mask.filter(|m| m.len() != original.y.data.len()) {
+            return Err(QualityError::MaskSize {
+                index,
+                mask: m.len(),
+                pixels: original.y.data.len(),
+            });
+        }
         if (decoded.width(), decoded.height()) != (original.width(), original.height()) {
             return Err(QualityError::FrameSize {
                 index,
@@ -156,16 +207,12 @@ impl QualityMeter {
                 height: original.height(),
             });
         }
-        let mask = match &mut self.region {
-            Some(r) => r.mask(original)?,
-            None => None,
-        };
         let first = self.first.get_or_insert_with(|| decoded.clone());
         let (d, o) = (&decoded.y.data, &original.y.data);
         let frame_psnr = psnr(d, o);
         self.frame_sum += frame_psnr;
         self.hold_frame_sum += psnr(&first.y.data, o);
-        let face_psnr = match &mask {
+        let face_psnr = match mask {
             Some(m) => {
                 let (sse, n) = masked_sse(d, o, m);
                 let v = psnr_from_sse(sse, n);
@@ -181,7 +228,7 @@ impl QualityMeter {
                 Some(v)
             }
             None => {
-                if self.region.is_some() {
+                if measured {
                     self.face_missing += 1;
                 }
                 None
@@ -212,7 +259,7 @@ impl QualityMeter {
             face_psnr_frames: self.face_count,
             face_missing_frames: self.face_missing,
             face_frames_below_15_db: self.below_15,
-            face_region: if self.region.is_some() {
+            face_region: if !matches!(self.masks, Masks::Unmeasured) {
                 "face-oval polygon of the 468-point mesh on each original frame".into()
             } else {
                 "not measured (no face region)".into()

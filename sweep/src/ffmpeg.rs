@@ -1,0 +1,460 @@
+//! The codecs people already use, through the `ffmpeg` on PATH: libaom-av1 at constant
+//! quality (one keyframe) and libx264 two-pass at its lowest accepted bit rates. The
+//! sequence's own frames go in (as y4m on ffmpeg's stdin, so every codec sees the same
+//! pixels), the elementary stream comes out (AV1 low-overhead OBUs, H.264 Annex B: no
+//! container bytes counted), and is decoded back and measured on the same face masks.
+
+use crate::original::Original;
+use crate::point::{fill_quality, fps, Measure, PointResult};
+use crate::row::{Row, AV1, X264};
+use crate::{Progress, SweepError};
+use facecodec_video::{FileSource, FrameSink, RawOptions, Y4mSink};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+/// One keyframe: a GOP longer than any sequence.
+const ONE_KEYFRAME: &str = "1000000";
+
+/// The ffmpeg found on PATH and which of the two encoders it has.
+#[derive(Debug, Clone)]
+pub struct Ffmpeg {
+    pub av1: bool,
+    pub x264: bool,
+    /// ffprobe beside it (packet sizes: the keyframe's bytes); without it the start-up
+    /// columns stay empty.
+    pub ffprobe: bool,
+}
+
+/// What a comparison point asks of a codec.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Setting {
+    /// libaom-av1 `-crf Q -b:v 0`.
+    Av1Crf(u32),
+    /// libx264 two-pass at this many kbit/s.
+    X264Kbps(u32),
+}
+
+impl Setting {
+    pub fn codec(&self) -> &'static str {
+        match self {
+            Setting::Av1Crf(_) => AV1,
+            Setting::X264Kbps(_) => X264,
+        }
+    }
+
+    pub fn label(&self) -> String {
+        match self {
+            Setting::Av1Crf(q) => format!("crf {q}"),
+            Setting::X264Kbps(k) => format!("{k} kbit/s 2-pass"),
+        }
+    }
+}
+
+/// ffmpeg's last few lines of stderr, on one line: its reason is usually the first
+/// of the last three.
+fn last_lines(stderr: &[u8]) -> String {
+    let text = String::from_utf8_lossy(stderr);
+    let lines: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
+    if lines.is_empty() {
+        return "no message".into();
+    }
+    lines[lines.len().saturating_sub(3)..].join(" / ")
+}
+
+impl Ffmpeg {
+    /// The ffmpeg on PATH, or the one-line notice that says why there is none to use.
+    pub fn find() -> Result<Ffmpeg, String> {
+        let out = Command::new("ffmpeg")
+            .args(["-hide_banner", "-encoders"])
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| format!("no comparison with AV1 and x264: cannot run ffmpeg ({e})"))?;
+        if !out.status.success() {
+            return Err(format!(
+                "no comparison with AV1 and x264: `ffmpeg -encoders` failed ({})",
+                last_lines(&out.stderr)
+            ));
+        }
+        let list = String::from_utf8_lossy(&out.stdout);
+        let has = |name: &str| {
+            list.lines()
+                .any(|l| l.split_whitespace().nth(1) == Some(name))
+        };
+        let ffprobe = Command::new("ffprobe")
+            .arg("-version")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        Ok(Ffmpeg {
+            av1: has("libaom-av1"),
+            x264: has("libx264"),
+            ffprobe,
+        })
+    }
+
+    /// One line for each encoder this ffmpeg lacks.
+    pub fn notices(&self) -> Vec<String> {
+        let mut n = Vec::new();
+        if !self.av1 {
+            n.push("ffmpeg has no libaom-av1 encoder: no AV1 points".to_string());
+        }
+        if !self.x264 {
+            n.push("ffmpeg has no libx264 encoder: no x264 points".to_string());
+        }
+        if !self.ffprobe {
+            n.push("no ffprobe: the AV1 and x264 start-up columns stay empty".to_string());
+        }
+        n
+    }
+
+    /// The lowest two-pass rate x264 accepts for `original` (kbit/s), one above what it says
+    /// when its second pass is asked for less than its first pass found possible (its
+    /// estimate depends on the content, so a first pass over the sequence is run).
+    pub fn x264_min_kbps(&self, original: &Original, workdir: &Path) -> Result<u32, SweepError> {
+        let passlog = workdir.join(format!("{}-probe-pass", original.name));
+        let log = passlog.to_string_lossy().into_owned();
+        let args = |pass: &str, format: &str| -> Vec<String> {
+            let mut a = x264_args("1k", pass, &log);
+            a.extend(["-f".into(), format.into()]);
+            a
+        };
+        let first = args("1", "null");
+        let first: Vec<&str> = first.iter().map(String::as_str).collect();
+        let result = encode(original, &first, Path::new("-"), &Quiet).and_then(|()| {
+            let second = args("2", "null");
+            let second: Vec<&str> = second.iter().map(String::as_str).collect();
+            match encode(original, &second, Path::new("-"), &Quiet) {
+                // 1 kbit/s accepted: that is the lowest asked for.
+                Ok(()) => Ok(1),
+                // "requested bitrate is too low. estimated minimum is 4 kbps"
+                Err(SweepError::Ffmpeg(text)) => text
+                    .split("estimated minimum is ")
+                    .nth(1)
+                    .and_then(|rest| rest.split_whitespace().next()?.parse::<u32>().ok())
+                    // It rounds its estimate down, and refuses that rate too.
+                    .map(|m| m + 1)
+                    .ok_or(SweepError::Ffmpeg(text)),
+                Err(e) => Err(e),
+            }
+        });
+        remove_passlog(&passlog);
+        result
+    }
+
+    /// Encodes, decodes back and measures one point.
+    pub fn run(
+        &self,
+        original: &Original,
+        setting: Setting,
+        workdir: &Path,
+        sheet_indices: &[u64],
+        progress: &dyn Progress,
+    ) -> Result<PointResult, SweepError> {
+        let stem = format!(
+            "{}-{}",
+            original.name,
+            setting.label().replace([' ', '/'], "_")
+        );
+        let (file, format_name) = match setting {
+            Setting::Av1Crf(_) => (workdir.join(format!("{stem}.obu")), "obu"),
+            Setting::X264Kbps(_) => (workdir.join(format!("{stem}.264")), "h264"),
+        };
+        let passlog = workdir.join(format!("{stem}-pass"));
+        let result = self.run_in(
+            original,
+            setting,
+            &file,
+            format_name,
+            &passlog,
+            sheet_indices,
+            progress,
+        );
+        let _ = std::fs::remove_file(&file);
+        remove_passlog(&passlog);
+        result
+    }
+
+    fn run_in(
+        &self,
+        original: &Original,
+        setting: Setting,
+        file: &Path,
+        format_name: &str,
+        passlog: &Path,
+        sheet_indices: &[u64],
+        progress: &dyn Progress,
+    ) -> Result<PointResult, SweepError> {
+        let frames = original.frames.len();
+        let start = Instant::now();
+        match setting {
+            Setting::Av1Crf(q) => encode(
+                original,
+                &[
+                    "-c:v",
+                    "libaom-av1",
+                    "-cpu-used",
+                    "4",
+                    "-crf",
+                    &q.to_string(),
+                    "-b:v",
+                    "0",
+                    "-g",
+                    ONE_KEYFRAME,
+                    "-keyint_min",
+                    ONE_KEYFRAME,
+                    "-threads",
+                    "1",
+                    "-f",
+                    format_name,
+                ],
+                file,
+                progress,
+            )?,
+            Setting::X264Kbps(k) => {
+                let rate = format!("{k}k");
+                let log = passlog.to_string_lossy().into_owned();
+                let x264 = |pass: &str| x264_args(&rate, pass, &log);
+                let mut first = x264("1");
+                first.extend(["-f".into(), "null".into()]);
+                let first: Vec<&str> = first.iter().map(String::as_str).collect();
+                encode(original, &first, Path::new("-"), &Quiet)?;
+                let mut second = x264("2");
+                second.extend(["-f".into(), format_name.into()]);
+                let second: Vec<&str> = second.iter().map(String::as_str).collect();
+                encode(original, &second, file, progress)?;
+            }
+        }
+        let encode_time = start.elapsed();
+        progress.advance(frames as u64);
+        let bytes = std::fs::metadata(file)?.len();
+
+        let start = Instant::now();
+        let decoded = decode(file, format_name)?;
+        let decode_time = start.elapsed();
+        let mut measure = Measure::new(original, sheet_indices);
+        for (i, frame) in decoded.into_iter().enumerate() {
+            if progress.stop() {
+                return Err(SweepError::Interrupted);
+            }
+            measure.add(i as u64, frame)?;
+            progress.advance(1);
+        }
+        let (quality, per_frame, sheet) = measure.finish()?;
+        let startup = if self.ffprobe {
+            first_packet_bytes(file)?
+        } else {
+            None
+        };
+        let duration = original.duration_s();
+        let mut row = Row {
+            sequence: original.name.clone(),
+            codec: setting.codec().into(),
+            setting: setting.label(),
+            frames: Some(frames as u64),
+            size: original.size(),
+            target_bps: match setting {
+                Setting::X264Kbps(k) => Some(k as f64 * 1000.0),
+                Setting::Av1Crf(_) => None,
+            },
+            all_in_bps: Some(bytes as f64 * 8.0 / duration),
+            after_startup_bps: startup.map(|s| bytes.saturating_sub(s) as f64 * 8.0 / duration),
+            startup_bytes: startup,
+            encode_fps: Some(fps(frames, encode_time)),
+            decode_fps: Some(fps(frames, decode_time)),
+            ..Row::default()
+        };
+        fill_quality(&mut row, &quality);
+        Ok(PointResult {
+            row,
+            per_frame,
+            sheet,
+        })
+    }
+}
+
+use crate::Quiet;
+
+/// libx264 two-pass at `rate`, one keyframe, one thread.
+fn x264_args(rate: &str, pass: &str, passlog: &str) -> Vec<String> {
+    [
+        "-c:v",
+        "libx264",
+        "-preset",
+        "veryslow",
+        "-b:v",
+        rate,
+        "-pass",
+        pass,
+        "-passlogfile",
+        passlog,
+        "-g",
+        ONE_KEYFRAME,
+        "-keyint_min",
+        ONE_KEYFRAME,
+        "-sc_threshold",
+        "0",
+        "-threads",
+        "1",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// x264's two-pass statistics files.
+fn remove_passlog(passlog: &Path) {
+    for suffix in [
+        "-0.log",
+        "-0.log.mbtree",
+        "-0.log.temp",
+        "-0.log.mbtree.temp",
+    ] {
+        let _ = std::fs::remove_file(PathBuf::from(format!("{}{suffix}", passlog.display())));
+    }
+}
+
+/// Runs one ffmpeg encode of the original's frames (fed as y4m on stdin) into `output`
+/// (`-` with `-f null`: a first pass).
+fn encode(
+    original: &Original,
+    codec_args: &[&str],
+    output: &Path,
+    progress: &dyn Progress,
+) -> Result<(), SweepError> {
+    let mut child = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-y"])
+        .args(["-f", "yuv4mpegpipe", "-i", "-", "-an"])
+        .args(codec_args)
+        .arg(output)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
+    let stdin = child.stdin.take();
+    let mut stderr = child.stderr.take();
+    let (fed, err_text) = std::thread::scope(|s| {
+        let err = s.spawn(move || {
+            let mut buf = Vec::new();
+            if let Some(e) = stderr.as_mut() {
+                let _ = e.read_to_end(&mut buf);
+            }
+            buf
+        });
+        let fed = (|| -> Result<(), SweepError> {
+            let Some(stdin) = stdin else {
+                return Ok(());
+            };
+            let mut sink = Y4mSink::new(std::io::BufWriter::new(stdin), &original.format)?;
+            for (i, f) in original.frames.iter().enumerate() {
+                if progress.stop() {
+                    return Err(SweepError::Interrupted);
+                }
+                sink.write_frame(i as u64, f)?;
+            }
+            sink.flush()?;
+            // Dropping the sink closes ffmpeg's stdin: the end of the input.
+            Ok(())
+        })();
+        (fed, err.join().unwrap_or_default())
+    });
+    let status = child.wait()?;
+    if !status.success() {
+        return Err(SweepError::Ffmpeg(format!(
+            "ffmpeg {}: {}",
+            codec_args.get(1).copied().unwrap_or(""),
+            last_lines(&err_text)
+        )));
+    }
+    fed
+}
+
+/// The elementary stream decoded back by ffmpeg, every frame in order.
+fn decode(file: &Path, format_name: &str) -> Result<Vec<candide::Frame>, SweepError> {
+    let mut child = Command::new("ffmpeg")
+        .args([
+            "-hide_banner",
+            "-loglevel",
+            "error",
+            "-nostdin",
+            "-threads",
+            "1",
+        ])
+        .args(["-f", format_name, "-i"])
+        .arg(file)
+        .args([
+            "-f",
+            "yuv4mpegpipe",
+            "-pix_fmt",
+            "yuv420p",
+            "-fps_mode",
+            "passthrough",
+            "-",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
+    let mut stderr = child.stderr.take();
+    let err = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        if let Some(e) = stderr.as_mut() {
+            let _ = e.read_to_end(&mut buf);
+        }
+        buf
+    });
+    let frames = match child.stdout.take() {
+        Some(out) => {
+            let source =
+                FileSource::from_reader(Box::new(out), "ffmpeg", RawOptions::default(), None);
+            source.and_then(|s| s.collect::<Result<Vec<_>, _>>())
+        }
+        None => Ok(Vec::new()),
+    };
+    let status = child.wait()?;
+    let err_text = err.join().unwrap_or_default();
+    if !status.success() {
+        return Err(SweepError::Ffmpeg(format!(
+            "ffmpeg decoding {}: {}",
+            file.display(),
+            last_lines(&err_text)
+        )));
+    }
+    Ok(frames?)
+}
+
+/// The size of the stream's first packet (the keyframe with its sequence headers).
+fn first_packet_bytes(file: &Path) -> Result<Option<u64>, SweepError> {
+    let out = Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "packet=size",
+        ])
+        .args(["-of", "csv=p=0", "-read_intervals", "%+#1"])
+        .arg(file)
+        .stdin(Stdio::null())
+        .output()?;
+    if !out.status.success() {
+        return Err(SweepError::Ffmpeg(format!(
+            "ffprobe {}: {}",
+            file.display(),
+            last_lines(&out.stderr)
+        )));
+    }
+    Ok(String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .next()
+        .and_then(|l| l.trim().trim_end_matches(',').parse().ok()))
+}
