@@ -292,4 +292,46 @@ mod tests {
         assert_eq!(s.hold_frame_psnr_db, 99.0);
         assert!(m.add(2, &Frame::filled(4, 4, 0, 0, 0), &a).is_err());
     }
+
+    #[test]
+    fn given_masks_measure_inside_them_and_count_frames_without_one() {
+        let mut m = QualityMeter::given_masks();
+        let original = Frame::filled(8, 8, 100, 128, 128);
+        let mut decoded = original.clone();
+        // Wrong outside the left half only: the face (the left half) is perfect.
+        for y in 0..8 {
+            for x in 4..8 {
+                decoded.y.data[y * 8 + x] = 0;
+            }
+        }
+        let mask: Vec<u8> = (0..64).map(|i| if i % 8 < 4 { 255 } else { 0 }).collect();
+        let q = m.add_masked(0, &decoded, &original, Some(&mask)).unwrap();
+        assert_eq!(q.face_psnr_db, Some(99.0));
+        assert!(q.frame_psnr_db < 20.0);
+        assert_eq!(
+            m.add_masked(1, &decoded, &original, None)
+                .unwrap()
+                .face_psnr_db,
+            None
+        );
+        let s = m.summary();
+        assert_eq!((s.face_psnr_frames, s.face_missing_frames), (1, 1));
+        assert!(matches!(
+            m.add_masked(2, &decoded, &original, Some(&mask[..10])),
+            Err(QualityError::MaskSize {
+                mask: 10,
+                pixels: 64,
+                ..
+            })
+        ));
+        // A frame-only meter ignores masks.
+        let mut f = QualityMeter::frame_only();
+        assert_eq!(
+            f.add_masked(0, &decoded, &original, Some(&mask))
+                .unwrap()
+                .face_psnr_db,
+            None
+        );
+        assert_eq!(f.summary().face_missing_frames, 0);
+    }
 }

@@ -74,7 +74,14 @@ impl Ffmpeg {
             .args(["-hide_banner", "-encoders"])
             .stdin(Stdio::null())
             .output()
-            .map_err(|e| format!("no comparison with AV1 and x264: cannot run ffmpeg ({e})"))?;
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => {
+                    "no comparison with AV1 and x264: ffmpeg is not on PATH \
+                     (Debian: apt-get install ffmpeg)"
+                        .to_string()
+                }
+                _ => format!("no comparison with AV1 and x264: cannot run ffmpeg ({e})"),
+            })?;
         if !out.status.success() {
             return Err(format!(
                 "no comparison with AV1 and x264: `ffmpeg -encoders` failed ({})",

@@ -57,9 +57,9 @@ pub fn draw_text(img: &mut RgbImage, text: &str, x: i32, y: i32, size: u32, colo
     let _ = root.present();
 }
 
-/// The series colour of the `i`-th sequence.
+/// The series colour of the `i`-th curve: twenty that can be told apart.
 fn colour(i: usize) -> RGBColor {
-    const COLOURS: [RGBColor; 10] = [
+    const COLOURS: [RGBColor; 20] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
         RGBColor(44, 160, 44),
@@ -67,57 +67,153 @@ fn colour(i: usize) -> RGBColor {
         RGBColor(148, 103, 189),
         RGBColor(140, 86, 75),
         RGBColor(227, 119, 194),
-        RGBColor(127, 127, 127),
+        RGBColor(90, 90, 90),
         RGBColor(188, 189, 34),
         RGBColor(23, 190, 207),
+        RGBColor(0, 0, 128),
+        RGBColor(128, 0, 0),
+        RGBColor(0, 100, 0),
+        RGBColor(255, 215, 0),
+        RGBColor(0, 0, 0),
+        RGBColor(255, 0, 255),
+        RGBColor(0, 128, 128),
+        RGBColor(170, 110, 40),
+        RGBColor(128, 128, 0),
+        RGBColor(100, 149, 237),
     ];
     COLOURS[i % COLOURS.len()]
 }
 
-/// Most series in a legend; more (a large corpus) are drawn without one.
-const MAX_LEGEND: usize = 24;
+/// Most entries in a legend; more (a large corpus) are drawn without one.
+const MAX_LEGEND: usize = 30;
+/// The legend's column right of the chart, px.
+const LEGEND_WIDTH: u32 = 280;
 
-/// `sweep.png`: face PSNR against the all-in bit rate over the clip (log axis), one
-/// curve per sequence and codec: facecodec solid with dots, libaom-av1 dashed-looking
-/// with triangles, libx264 with crosses.
-pub fn rate_quality(rows: &[Row], path: &Path) -> Result<(), SweepError> {
+#[derive(Clone, Copy)]
+enum Marker {
+    Dot,
+    Triangle,
+    Cross,
+    None,
+}
+
+fn marker_of(codec: &str) -> Marker {
+    match codec {
+        FACECODEC => Marker::Dot,
+        AV1 => Marker::Triangle,
+        X264 => Marker::Cross,
+        _ => Marker::None,
+    }
+}
+
+/// Draws `marker` at `p` on any drawing area.
+fn mark<DB: DrawingBackend, CT: plotters::coord::CoordTranslate>(
+    area: &DrawingArea<DB, CT>,
+    p: CT::From,
+    marker: Marker,
+    c: RGBColor,
+) -> Result<(), SweepError> {
+    match marker {
+        Marker::Dot => area.draw(&Circle::new(p, 5, c.filled())),
+        Marker::Triangle => area.draw(&TriangleMarker::new(p, 6, c.filled())),
+        Marker::Cross => area.draw(&Cross::new(p, 5, c.stroke_width(2))),
+        Marker::None => Ok(()),
+    }
+    .map_err(plot_error)
+}
+
+/// The legend in its own column: a line, the marker, the label, one entry a row.
+fn legend(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    entries: &[(String, RGBColor, u32, Marker)],
+) -> Result<(), SweepError> {
+    if entries.len() > MAX_LEGEND {
+        return area
+            .draw_text(
+                &format!("{} curves (no legend)", entries.len()),
+                &(FONT, 14).into_font().color(&BLACK),
+                (8, 60),
+            )
+            .map_err(plot_error);
+    }
+    for (i, (label, c, width, marker)) in entries.iter().enumerate() {
+        let y = 60 + 22 * i as i32;
+        area.draw(&PathElement::new(
+            vec![(8, y), (40, y)],
+            c.stroke_width(*width),
+        ))
+        .map_err(plot_error)?;
+        mark(area, (24, y), *marker, *c)?;
+        area.draw_text(label, &(FONT, 14).into_font().color(&BLACK), (48, y - 8))
+            .map_err(plot_error)?;
+    }
+    Ok(())
+}
+
+/// Which rate the x axis of the rate-quality plot shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RateAxis {
+    /// Every byte of the stream over the clip: what a short clip costs.
+    AllIn,
+    /// After facecodec's start-up texture (the others' first frame): what a long call
+    /// costs per second once it is under way.
+    AfterStartup,
+}
+
+/// The rate-quality plot (`sweep.png`, `sweep.after-startup.png`): face PSNR against
+/// the bit rate (log axis), one curve per sequence and codec: facecodec thick with
+/// dots, libaom-av1 with triangles, libx264 with crosses.
+pub fn rate_quality(rows: &[Row], axis: RateAxis, path: &Path) -> Result<(), SweepError> {
+    let rate = |r: &Row| match axis {
+        RateAxis::AllIn => r.all_in_bps,
+        RateAxis::AfterStartup => r.after_startup_bps,
+    };
     let ok: Vec<&Row> = rows
         .iter()
-        .filter(|r| r.is_ok() && r.all_in_bps.is_some_and(|b| b > 0.0) && r.face_psnr_db.is_some())
+        .filter(|r| r.is_ok() && rate(r).is_some_and(|b| b > 0.0) && r.face_psnr_db.is_some())
         .collect();
     let mut sequences: Vec<&str> = ok.iter().map(|r| r.sequence.as_str()).collect();
     sequences.sort();
     sequences.dedup();
-    let rate = |r: &Row| r.all_in_bps.unwrap_or(1.0);
+    let x = |r: &Row| rate(r).unwrap_or(1.0);
     let face = |r: &Row| r.face_psnr_db.unwrap_or(0.0);
     let (mut x0, mut x1) = (f64::INFINITY, 0.0f64);
     let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
     for r in &ok {
-        x0 = x0.min(rate(r));
-        x1 = x1.max(rate(r));
+        x0 = x0.min(x(r));
+        x1 = x1.max(x(r));
         y0 = y0.min(face(r));
         y1 = y1.max(face(r));
     }
     if ok.is_empty() {
         (x0, x1, y0, y1) = (100.0, 100_000.0, 10.0, 40.0);
     }
-    let x_range = (x0 / 1.3)..(x1 * 1.3);
-    let y_range = (y0 - 1.0).floor()..(y1 + 1.0).ceil();
-    let img = picture(1200, 800, |root| {
+    let (caption, x_desc) = match axis {
+        RateAxis::AllIn => (
+            "Face PSNR against the all-in rate",
+            "all-in bit/s over the clip: every byte of the stream (log scale)",
+        ),
+        RateAxis::AfterStartup => (
+            "Face PSNR against the rate once under way",
+            "bit/s after the start-up texture (AV1, x264: after the first frame; log scale)",
+        ),
+    };
+    let img = picture(1200 + LEGEND_WIDTH, 800, |root| {
         root.fill(&WHITE).map_err(plot_error)?;
-        let mut chart = ChartBuilder::on(root)
-            .caption(
-                "Face PSNR against rate: facecodec (dots), libaom-av1 (triangles), libx264 (crosses)",
-                (FONT, 22),
-            )
+        let (left, right) = root.split_horizontally(1200);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(caption, (FONT, 22))
             .margin(16)
             .x_label_area_size(50)
             .y_label_area_size(60)
-            .build_cartesian_2d(x_range.log_scale(), y_range)
+            .build_cartesian_2d(
+                ((x0 / 1.3)..(x1 * 1.3)).log_scale(),
+                (y0 - 1.0).floor()..(y1 + 1.0).ceil(),
+            )
             .map_err(plot_error)?;
         chart
             .configure_mesh()
-            .x_desc("all-in bit/s over the clip (every byte of the stream; log scale)")
+            .x_desc(x_desc)
             .y_desc("face PSNR, dB (mean over frames with a face)")
             .x_label_formatter(&|v| {
                 if *v >= 1000.0 {
@@ -129,65 +225,30 @@ pub fn rate_quality(rows: &[Row], path: &Path) -> Result<(), SweepError> {
             .label_style((FONT, 15))
             .draw()
             .map_err(plot_error)?;
-        let series = sequences.len() * 3;
+        let mut entries = Vec::new();
         for (i, seq) in sequences.iter().enumerate() {
             let c = colour(i);
             for codec in [FACECODEC, AV1, X264] {
                 let mut pts: Vec<(f64, f64)> = ok
                     .iter()
                     .filter(|r| r.sequence == *seq && r.codec == codec)
-                    .map(|r| (rate(r), face(r)))
+                    .map(|r| (x(r), face(r)))
                     .collect();
                 if pts.is_empty() {
                     continue;
                 }
                 pts.sort_by(|a, b| a.0.total_cmp(&b.0));
                 let width = if codec == FACECODEC { 3 } else { 1 };
-                let line = c.stroke_width(width);
-                let drawn = chart
-                    .draw_series(LineSeries::new(pts.clone(), line))
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), c.stroke_width(width)))
                     .map_err(plot_error)?;
-                if series <= MAX_LEGEND {
-                    let drawn = drawn.label(format!("{seq} {codec}"));
-                    let stroke = move |(x, y): (i32, i32)| {
-                        EmptyElement::at((x, y)) + PathElement::new(vec![(0, 0), (24, 0)], line)
-                    };
-                    match codec {
-                        FACECODEC => {
-                            drawn.legend(move |p| stroke(p) + Circle::new((12, 0), 4, c.filled()))
-                        }
-                        AV1 => drawn.legend(move |p| {
-                            stroke(p) + TriangleMarker::new((12, 0), 5, c.filled())
-                        }),
-                        _ => drawn
-                            .legend(move |p| stroke(p) + Cross::new((12, 0), 4, c.stroke_width(2))),
-                    };
+                for p in pts {
+                    mark(chart.plotting_area(), p, marker_of(codec), c)?;
                 }
-                match codec {
-                    FACECODEC => chart
-                        .draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))
-                        .map(|_| ()),
-                    AV1 => chart
-                        .draw_series(pts.iter().map(|&p| TriangleMarker::new(p, 6, c.filled())))
-                        .map(|_| ()),
-                    _ => chart
-                        .draw_series(pts.iter().map(|&p| Cross::new(p, 5, c.stroke_width(2))))
-                        .map(|_| ()),
-                }
-                .map_err(plot_error)?;
+                entries.push((format!("{seq} {codec}"), c, width, marker_of(codec)));
             }
         }
-        if series <= MAX_LEGEND && !ok.is_empty() {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FONT, 14))
-                .position(SeriesLabelPosition::LowerRight)
-                .draw()
-                .map_err(plot_error)?;
-        }
-        Ok(())
+        legend(&right, &entries)
     })?;
     img.save(path)?;
     Ok(())
@@ -217,9 +278,10 @@ pub fn per_frame(
     if !y0.is_finite() {
         (y0, y1) = (10.0, 40.0);
     }
-    let img = picture(1200, 600, |root| {
+    let img = picture(1200 + LEGEND_WIDTH, 600, |root| {
         root.fill(&WHITE).map_err(plot_error)?;
-        let mut chart = ChartBuilder::on(root)
+        let (left, right) = root.split_horizontally(1200);
+        let mut chart = ChartBuilder::on(&left)
             .caption(format!("{sequence}: face PSNR per frame"), (FONT, 22))
             .margin(16)
             .x_label_area_size(45)
@@ -233,12 +295,14 @@ pub fn per_frame(
             .configure_mesh()
             .x_desc("frame")
             .y_desc("face PSNR, dB")
+            .x_label_formatter(&|v| format!("{v:.0}"))
             .label_style((FONT, 15))
             .draw()
             .map_err(plot_error)?;
+        let mut entries = Vec::new();
         for (i, (label, q)) in curves.iter().enumerate() {
             let c = colour(i);
-            let line = c.stroke_width(2);
+            let width = if label.starts_with(FACECODEC) { 2 } else { 1 };
             // One line per run of frames with a face.
             let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
             for f in q {
@@ -250,30 +314,14 @@ pub fn per_frame(
                     None => runs.push(Vec::new()),
                 }
             }
-            let mut labelled = false;
             for run in runs.into_iter().filter(|r| !r.is_empty()) {
-                let drawn = chart
-                    .draw_series(LineSeries::new(run, line))
+                chart
+                    .draw_series(LineSeries::new(run, c.stroke_width(width)))
                     .map_err(plot_error)?;
-                if !labelled {
-                    labelled = true;
-                    drawn
-                        .label(label.clone())
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], line));
-                }
             }
+            entries.push((label.clone(), c, width, Marker::None));
         }
-        if !curves.is_empty() {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FONT, 14))
-                .position(SeriesLabelPosition::LowerLeft)
-                .draw()
-                .map_err(plot_error)?;
-        }
-        Ok(())
+        legend(&right, &entries)
     })?;
     img.save(path)?;
     Ok(())

@@ -167,13 +167,13 @@ fn sweep_of_the_committed_clip_matches_the_libraries_and_writes_its_pictures() {
     }
     assert!(rows[1].parameter_bps > rows[0].parameter_bps);
 
-    assert_eq!(png_size(&out.join("sweep.png")), (1200, 800));
+    assert_eq!(png_size(&out.join("sweep.png")), (1480, 800));
     let (w, h) = png_size(&out.join("carphone_clip_qcif.sheet.png"));
     // A label column and five frames twice their size, three rows (original, two rates).
     assert!(w > 5 * 352 && h >= 3 * 288, "{w}x{h}");
     assert_eq!(
         png_size(&out.join("carphone_clip_qcif.frames.png")),
-        (1200, 600)
+        (1480, 600)
     );
     let per_frame = std::fs::read_to_string(out.join("carphone_clip_qcif.frames.csv")).unwrap();
     assert_eq!(per_frame.lines().count(), 31);
@@ -208,7 +208,7 @@ fn sweep_of_the_committed_clip_matches_the_libraries_and_writes_its_pictures() {
     );
     let both: Vec<Row> = read_csv(&merged.join("sweep.csv")).unwrap();
     assert_eq!(both, [rows.clone(), rows].concat());
-    assert_eq!(png_size(&merged.join("sweep.png")), (1200, 800));
+    assert_eq!(png_size(&merged.join("sweep.png")), (1480, 800));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -229,5 +229,130 @@ fn bad_options_are_usage_errors_before_any_work() {
         assert!(stderr.contains(says), "{args:?}: {stderr}");
     }
     assert!(!dir.join("sweep.csv").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn without_ffmpeg_the_comparison_is_a_notice_and_the_rest_runs() {
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let dir = temp_dir("sweep", "no-ffmpeg");
+    let empty = dir.join("bin");
+    std::fs::create_dir_all(&empty).unwrap();
+    let out = dir.join("out");
+    let result = std::process::Command::new(SWEEP)
+        .args([
+            clip.to_str().unwrap(),
+            "--rates",
+            "1000",
+            "--compare-ffmpeg",
+            "-q",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .env("PATH", &empty)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "{stderr}");
+    assert_eq!(
+        stderr.trim(),
+        "sweep: no comparison with AV1 and x264: ffmpeg is not on PATH (Debian: apt-get install ffmpeg)"
+    );
+    let rows = read_csv(&out.join("sweep.csv")).unwrap();
+    assert_eq!(rows.len(), 1);
+    assert!(
+        rows[0].is_ok() && rows[0].codec == "facecodec",
+        "{:?}",
+        rows[0]
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `.ci/run` skips this where ffmpeg lacks either encoder (CI installs no ffmpeg).
+#[test]
+#[ignore = "needs ffmpeg with libaom-av1 and libx264 on PATH"]
+fn ffmpeg_comparison_points_are_measured_on_the_same_frames() {
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let dir = temp_dir("sweep", "ffmpeg");
+    let out = dir.join("out");
+    let result = run(
+        SWEEP,
+        &[
+            clip.to_str().unwrap(),
+            "--rates",
+            "1000",
+            "--compare-ffmpeg",
+            "--av1-crf",
+            "63,50",
+            "--sheets",
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ],
+        b"",
+    );
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "{stderr}");
+    assert!(stderr.is_empty(), "{stderr}");
+    let rows = read_csv(&out.join("sweep.csv")).unwrap();
+    let codecs: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| (r.codec.as_str(), r.setting.as_str()))
+        .collect();
+    // x264's rates: the lowest it accepts for this clip (one above what it says), 2 and 4
+    // times it.
+    let x264: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.codec == "libx264")
+        .filter_map(|r| r.target_bps)
+        .collect();
+    assert_eq!(x264.len(), 3, "{codecs:?}");
+    assert_eq!((x264[1], x264[2]), (2.0 * x264[0], 4.0 * x264[0]));
+    assert_eq!(
+        &codecs[..3],
+        &[
+            ("facecodec", "1000 bit/s"),
+            ("libaom-av1", "crf 63"),
+            ("libaom-av1", "crf 50")
+        ]
+    );
+    for r in &rows {
+        assert!(r.is_ok(), "{r:?}");
+        assert_eq!(r.frames, Some(30));
+        assert_eq!(
+            r.face_frames,
+            Some(30),
+            "the same masks for every codec: {r:?}"
+        );
+        let (all, after, startup) = (
+            r.all_in_bps.unwrap(),
+            r.after_startup_bps.unwrap(),
+            r.startup_bytes.unwrap(),
+        );
+        // All-in is every byte over the clip's 30 frames at 30000/1001 fps: the start-up
+        // packet, what comes after it, and for facecodec its signature and Header.
+        let seconds = 30.0 * 1001.0 / 30000.0;
+        let rest_bytes = (all - after) * seconds / 8.0 - startup as f64;
+        if r.codec == "facecodec" {
+            assert!(
+                rest_bytes > 8.0 && rest_bytes < 1000.0,
+                "{rest_bytes}: {r:?}"
+            );
+        } else {
+            assert!(rest_bytes.abs() < 1e-6, "{rest_bytes}: {r:?}");
+        }
+        assert!(after > 0.0 && startup > 0, "{r:?}");
+        assert!(
+            r.face_psnr_db.unwrap() > 18.0 && r.face_psnr_db.unwrap() < 60.0,
+            "{r:?}"
+        );
+    }
+    let av1 = |setting: &str| rows.iter().find(|r| r.setting == setting).unwrap();
+    // A finer quantiser costs more and looks better.
+    assert!(av1("crf 50").all_in_bps > av1("crf 63").all_in_bps);
+    assert!(av1("crf 50").face_psnr_db > av1("crf 63").face_psnr_db);
+    // The sheet has the original and six points.
+    let sheet = image::open(out.join("carphone_clip_qcif.sheet.png")).unwrap();
+    assert!(sheet.height() >= 7 * 288);
     std::fs::remove_dir_all(&dir).unwrap();
 }

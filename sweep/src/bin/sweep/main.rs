@@ -14,6 +14,7 @@ use facecodec_live::interrupt;
 use facecodec_quality::FrameQuality;
 use facecodec_sweep::ffmpeg::{Ffmpeg, Setting};
 use facecodec_sweep::original::{name_of, probe, Original};
+use facecodec_sweep::plot::RateAxis;
 use facecodec_sweep::point::{facecodec, facecodec_setting, work_frames, PointResult};
 use facecodec_sweep::row::{read_csv, CsvOut, Row, FACECODEC};
 use facecodec_sweep::sheet::{render, SheetRow, SHEET_FRAMES};
@@ -128,8 +129,7 @@ fn merge(args: &Args) -> Result<bool, Failure> {
     create_out(&args.out)?;
     let csv = args.out.join("sweep.csv");
     write_sorted(&csv, &rows)?;
-    let png = args.out.join("sweep.png");
-    plot::rate_quality(&rows, &png).map_err(|e| format!("{}: {e}", png.display()))?;
+    let png = plots(&args.out, &rows)?;
     if !args.quiet {
         eprintln!(
             "sweep: {} rows of {} files: {}, {}",
@@ -140,6 +140,17 @@ fn merge(args: &Args) -> Result<bool, Failure> {
         );
     }
     Ok(true)
+}
+
+/// `sweep.png` (all-in rate) and `sweep.after-startup.png`; returns the first's path.
+fn plots(dir: &Path, rows: &[Row]) -> Result<PathBuf, Failure> {
+    let png = dir.join("sweep.png");
+    plot::rate_quality(rows, RateAxis::AllIn, &png)
+        .map_err(|e| format!("{}: {e}", png.display()))?;
+    let after = dir.join("sweep.after-startup.png");
+    plot::rate_quality(rows, RateAxis::AfterStartup, &after)
+        .map_err(|e| format!("{}: {e}", after.display()))?;
+    Ok(png)
 }
 
 fn create_out(dir: &Path) -> Result<(), Failure> {
@@ -554,14 +565,14 @@ fn run(args: &Args) -> Result<bool, Failure> {
     // finished.
     let rows: Vec<Row> = rows.into_values().collect();
     write_sorted(&csv_path, &rows)?;
-    let png = args.out.join("sweep.png");
-    plot::rate_quality(&rows, &png).map_err(|e| format!("{}: {e}", png.display()))?;
+    let png = plots(&args.out, &rows)?;
     let interrupted = interrupt::interrupted();
     let errors = rows.iter().filter(|r| !r.is_ok()).count();
     if !args.quiet {
         eprintln!(
-            "sweep: {} rows in {:.1} s with {jobs} worker{}: {}, {}",
+            "sweep: {} row{} in {:.1} s with {jobs} worker{}: {}, {}",
             rows.len(),
+            if rows.len() == 1 { "" } else { "s" },
             started.elapsed().as_secs_f64(),
             if jobs == 1 { "" } else { "s" },
             csv_path.display(),
