@@ -36,14 +36,15 @@ pub fn render(format: &VideoFormat, rows: &[SheetRow]) -> RgbImage {
             for (index, frame) in &row.frames {
                 let mut tile = upscale(&to_rgb(frame, format.siting), zoom);
                 if r == 0 {
-                    draw_text(
-                        &mut tile,
-                        &format!("frame {index}"),
-                        6,
-                        4,
-                        16,
-                        [255, 255, 0],
-                    );
+                    // On a dark box: the frame behind may be bright.
+                    let text = format!("frame {index}");
+                    let w = (10 + 9 * text.len() as u32).min(tile.width());
+                    for y in 0..22.min(tile.height()) {
+                        for x in 0..w {
+                            tile.put_pixel(x, y, Rgb([24, 24, 24]));
+                        }
+                    }
+                    draw_text(&mut tile, &text, 5, 3, 16, [255, 255, 0]);
                 }
                 tiles.push(tile);
             }
