@@ -5,7 +5,7 @@
 //! container bytes counted), and is decoded back and measured on the same face masks.
 
 use crate::original::Original;
-use crate::point::{fill_quality, fps, Measure, PointResult};
+use crate::point::{fill_quality, fps, Measure, Measured, PointResult};
 use crate::row::{Row, AV1, X264};
 use crate::{Progress, SweepError};
 use facecodec_video::{FileSource, FrameSink, RawOptions, Y4mSink};
@@ -254,7 +254,11 @@ impl Ffmpeg {
             measure.add(i as u64, frame)?;
             progress.advance(1);
         }
-        let (quality, per_frame, sheet) = measure.finish()?;
+        let Measured {
+            quality,
+            per_frame,
+            sheet,
+        } = measure.finish()?;
         let startup = if self.ffprobe {
             first_packet_bytes(file)?
         } else {

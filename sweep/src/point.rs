@@ -25,6 +25,13 @@ pub fn work_frames(frames: u64) -> u64 {
     2 * frames
 }
 
+/// What a [`Measure`] found.
+pub(crate) struct Measured {
+    pub(crate) quality: QualitySummary,
+    pub(crate) per_frame: Vec<FrameQuality>,
+    pub(crate) sheet: Vec<(u64, Frame)>,
+}
+
 /// Decoded frames against the original, in order, with the original's masks.
 pub(crate) struct Measure<'a> {
     original: &'a Original,
@@ -68,9 +75,7 @@ impl<'a> Measure<'a> {
         Ok(())
     }
 
-    pub(crate) fn finish(
-        self,
-    ) -> Result<(QualitySummary, Vec<FrameQuality>, Vec<(u64, Frame)>), SweepError> {
+    pub(crate) fn finish(self) -> Result<Measured, SweepError> {
         let frames = self.original.frames.len() as u64;
         if self.next != frames {
             return Err(SweepError::FrameCount {
@@ -78,11 +83,11 @@ impl<'a> Measure<'a> {
                 frames,
             });
         }
-        Ok((
-            self.meter.summary(),
-            self.meter.per_frame().to_vec(),
-            self.sheet,
-        ))
+        Ok(Measured {
+            quality: self.meter.summary(),
+            per_frame: self.meter.per_frame().to_vec(),
+            sheet: self.sheet,
+        })
     }
 }
 
@@ -161,7 +166,11 @@ pub fn facecodec(
         }
     }
     decoder.outcome()?;
-    let (quality, per_frame, sheet) = measure.finish()?;
+    let Measured {
+        quality,
+        per_frame,
+        sheet,
+    } = measure.finish()?;
     let frames = original.frames.len();
     let mut row = Row {
         sequence: original.name.clone(),

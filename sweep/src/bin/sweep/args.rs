@@ -10,7 +10,8 @@ use std::path::PathBuf;
 /// 468-point mesh: the face PSNR's region, the same for every codec); each point encodes
 /// and decodes it and is measured on those masks. Points run in parallel over the
 /// cores. Writes DIR/sweep.csv (one row per point, flushed as each finishes: Ctrl-C
-/// keeps the finished rows) and DIR/sweep.png (face PSNR against the all-in bit rate).
+/// keeps the finished rows), DIR/sweep.png (face PSNR against the all-in bit rate) and
+/// DIR/sweep.after-startup.png (against the rate after the start-up texture).
 ///
 /// Examples:
 ///   sweep ../shared/data/sequences --out sweep
@@ -52,7 +53,7 @@ pub struct Args {
     )]
     pub av1_crf: Vec<u32>,
     /// libx264 two-pass rates in kbit/s (default: the lowest x264 accepts for the
-    /// sequence's size and frame rate, and 2 and 4 times it).
+    /// sequence, which a first pass over it finds, and 2 and 4 times it).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub x264_kbps: Option<Vec<u32>>,
     /// A contact sheet per sequence (DIR/SEQ.sheet.png): the original and every point's
@@ -62,18 +63,18 @@ pub struct Args {
     /// The face PSNR of every frame per sequence: DIR/SEQ.frames.png and .csv.
     #[arg(long)]
     pub per_frame: bool,
-    /// Runs only shard K of N (1-based): the sequences i with i mod N = K-1, in the
-    /// order given (folders sorted by name). Shards' CSVs merge with --merge.
+    /// Runs only shard K of N (1-based): the sequences whose place i in the list (from
+    /// 0; folders sorted by name) has i mod N = K-1. Shards' CSVs merge with --merge.
     #[arg(long, value_name = "K/N", value_parser = parse_shard)]
     pub shard: Option<(usize, usize)>,
     /// The inputs are sweep.csv files (shards): writes their rows to DIR/sweep.csv and
-    /// the plot of all of them to DIR/sweep.png.
+    /// the plots of all of them.
     #[arg(long)]
     pub merge: bool,
     /// The Candide model file (.wfm) instead of the embedded Candide-3.1.6.
     #[arg(long, value_name = "FILE")]
     pub model: Option<PathBuf>,
-    /// No progress bar, no line per point, no table (errors and notices still).
+    /// No progress bar and no line per point (errors and notices still).
     #[arg(short, long)]
     pub quiet: bool,
 }

@@ -21,7 +21,7 @@ use facecodec_sweep::sheet::{render, SheetRow, SHEET_FRAMES};
 use facecodec_sweep::{plot, Progress, SweepError};
 use facecodec_video::VideoFormat;
 use indicatif::{ProgressBar, ProgressStyle};
-use schedule::{Job, Schedule, Spec};
+use schedule::{Job, Points, Schedule, Spec};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -55,7 +55,7 @@ enum Message {
         sequence: usize,
         order: usize,
         spec: Spec,
-        result: Result<PointResult, SweepError>,
+        result: Result<Box<PointResult>, SweepError>,
     },
 }
 
@@ -231,7 +231,7 @@ fn summary_line(row: &Row) -> String {
     }
     let f = |v: Option<f64>, digits: usize| v.map_or("-".into(), |v| format!("{v:.digits$}"));
     format!(
-        "{:<16} {:<11} {:<18} all-in {:>7} bit/s, after start-up {:>7} bit/s, face {} dB, frame {} dB, below 15 dB {}, encode {} fps, decode {} fps",
+        "{:<16} {:<11} {:<17} {:>6} bit/s all-in ({:>5} after start-up)  face {} dB  frame {} dB  <15 dB: {}  enc {} fps  dec {} fps",
         row.sequence,
         row.codec,
         row.setting,
@@ -378,7 +378,13 @@ fn run(args: &Args) -> Result<bool, Failure> {
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
-    bar.set_message(format!("{} sequences, {jobs} at once", sequences.len()));
+    let sequence_count = sequences.len();
+    let points_message = |done: usize, planned: u64| {
+        format!("{done} of {planned} points, {sequence_count} sequences, {jobs} at once")
+    };
+    let mut planned_points_total = points_per_sequence * sequence_count as u64;
+    let mut done_points = 0usize;
+    bar.set_message(points_message(0, planned_points_total));
     let progress = Bar(bar.clone());
     let say = |line: String| {
         if !args.quiet {
@@ -435,7 +441,14 @@ fn run(args: &Args) -> Result<bool, Failure> {
                             });
                             let result = match result {
                                 Ok((loaded, original, indices, specs)) => {
-                                    schedule.loaded(i, Some((original, indices, specs)));
+                                    schedule.loaded(
+                                        i,
+                                        Some(Points {
+                                            original,
+                                            sheet_indices: indices,
+                                            specs,
+                                        }),
+                                    );
                                     Ok(loaded)
                                 }
                                 Err(e) => {
@@ -471,7 +484,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
                                 sequence,
                                 order,
                                 spec,
-                                result,
+                                result: result.map(Box::new),
                             }
                         }
                     };
@@ -502,6 +515,9 @@ fn run(args: &Args) -> Result<bool, Failure> {
                             );
                             c.format = Some(l.format);
                             c.outstanding = l.points;
+                            planned_points_total = (planned_points_total + l.points as u64)
+                                .saturating_sub(points_per_sequence);
+                            bar.set_message(points_message(done_points, planned_points_total));
                             c.original_sheet = l.sheet;
                             continue;
                         }
@@ -510,6 +526,9 @@ fn run(args: &Args) -> Result<bool, Failure> {
                             bar.set_length(
                                 bar.length().unwrap_or(0).saturating_sub(planned[sequence]),
                             );
+                            planned_points_total =
+                                planned_points_total.saturating_sub(points_per_sequence);
+                            bar.set_message(points_message(done_points, planned_points_total));
                             let name = name_of(&sequences[sequence]);
                             (sequence, ((sequence, 0), Row::failed(&name, "", "", e)))
                         }
@@ -523,6 +542,8 @@ fn run(args: &Args) -> Result<bool, Failure> {
                 } => {
                     let c = &mut collected[sequence];
                     c.outstanding = c.outstanding.saturating_sub(1);
+                    done_points += 1;
+                    bar.set_message(points_message(done_points, planned_points_total));
                     let row = match result {
                         Ok(p) => {
                             let sheet = SheetRow {

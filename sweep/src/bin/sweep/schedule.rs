@@ -27,6 +27,13 @@ pub enum Job {
     },
 }
 
+/// A sequence read, and the points to run on it.
+pub struct Points {
+    pub original: Arc<Original>,
+    pub sheet_indices: Arc<Vec<u64>>,
+    pub specs: Vec<Spec>,
+}
+
 enum State {
     Waiting,
     Loading,
@@ -98,15 +105,15 @@ impl Schedule {
         }
     }
 
-    /// A sequence was read: its points may start (none: it is done).
-    pub fn loaded(
-        &self,
-        sequence: usize,
-        loaded: Option<(Arc<Original>, Arc<Vec<u64>>, Vec<Spec>)>,
-    ) {
+    /// A sequence was read: its points may start (None: it failed, it is done).
+    pub fn loaded(&self, sequence: usize, loaded: Option<Points>) {
         let mut states = self.states.lock().unwrap_or_else(|p| p.into_inner());
         states[sequence] = match loaded {
-            Some((original, sheet_indices, specs)) if !specs.is_empty() => State::Ready {
+            Some(Points {
+                original,
+                sheet_indices,
+                specs,
+            }) if !specs.is_empty() => State::Ready {
                 original,
                 sheet_indices,
                 pending: specs.into_iter().enumerate().collect(),
@@ -141,11 +148,11 @@ mod tests {
         assert!(matches!(s.next(&go), Some(Job::Load(1))));
         s.loaded(
             0,
-            Some((
-                original(),
-                Arc::new(vec![]),
-                vec![Spec::Facecodec(300.0), Spec::Facecodec(1000.0)],
-            )),
+            Some(Points {
+                original: original(),
+                sheet_indices: Arc::new(vec![]),
+                specs: vec![Spec::Facecodec(300.0), Spec::Facecodec(1000.0)],
+            }),
         );
         assert!(matches!(
             s.next(&go),
