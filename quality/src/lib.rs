@@ -32,6 +32,8 @@ pub enum QualityError {
         width: usize,
         height: usize,
     },
+    #[error("frame {index}: this meter measures with the caller's masks (add_masked)")]
+    MaskExpected { index: u64 },
     #[error("frame {index}: a face mask of {mask} pels for a frame of {pixels}")]
     MaskSize {
         index: u64,
@@ -174,7 +176,8 @@ impl QualityMeter {
     ) -> Result<FrameQuality, QualityError> {
         let mask = match &mut self.masks {
             Masks::Mesh(r) => r.mask(original)?,
-            Masks::Given | Masks::Unmeasured => None,
+            Masks::Given => return Err(QualityError::MaskExpected { index }),
+            Masks::Unmeasured => None,
         };
         self.add_masked(index, decoded, original, mask.as_deref())
     }
@@ -323,6 +326,10 @@ mod tests {
                 pixels: 64,
                 ..
             })
+        ));
+        assert!(matches!(
+            m.add(3, &decoded, &original),
+            Err(QualityError::MaskExpected { index: 3 })
         ));
         // A frame-only meter ignores masks.
         let mut f = QualityMeter::frame_only();

@@ -8,11 +8,13 @@ use crate::original::Original;
 use crate::point::{fill_quality, fps, Measure, Measured, PointResult};
 use crate::row::{Row, AV1, X264};
 use crate::{Progress, SweepError};
+use facecodec_video::FrameSource;
 use facecodec_video::{FileSource, FrameSink, RawOptions, Y4mSink};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Instant;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 /// One keyframe: a GOP longer than any sequence.
 const ONE_KEYFRAME: &str = "1000000";
@@ -125,8 +127,13 @@ impl Ffmpeg {
     /// The lowest two-pass rate x264 accepts for `original` (kbit/s), one above what it says
     /// when its second pass is asked for less than its first pass found possible (its
     /// estimate depends on the content, so a first pass over the sequence is run).
-    pub fn x264_min_kbps(&self, original: &Original, workdir: &Path) -> Result<u32, SweepError> {
-        let passlog = workdir.join(format!("{}-probe-pass", original.name));
+    pub fn x264_min_kbps(
+        &self,
+        original: &Original,
+        workdir: &Path,
+        progress: &dyn Progress,
+    ) -> Result<u32, SweepError> {
+        let passlog = workdir.join(format!("{}-pass", unique_stem(original, "probe")));
         let log = passlog.to_string_lossy().into_owned();
         let args = |pass: &str, format: &str| -> Vec<String> {
             let mut a = x264_args("1k", pass, &log);
@@ -135,10 +142,10 @@ impl Ffmpeg {
         };
         let first = args("1", "null");
         let first: Vec<&str> = first.iter().map(String::as_str).collect();
-        let result = encode(original, &first, Path::new("-"), &Quiet).and_then(|()| {
+        let result = encode(original, &first, Path::new("-"), progress).and_then(|()| {
             let second = args("2", "null");
             let second: Vec<&str> = second.iter().map(String::as_str).collect();
-            match encode(original, &second, Path::new("-"), &Quiet) {
+            match encode(original, &second, Path::new("-"), progress) {
                 // 1 kbit/s accepted: that is the lowest asked for.
                 Ok(()) => Ok(1),
                 // "requested bitrate is too low. estimated minimum is 4 kbps"
@@ -165,11 +172,7 @@ impl Ffmpeg {
         sheet_indices: &[u64],
         progress: &dyn Progress,
     ) -> Result<PointResult, SweepError> {
-        let stem = format!(
-            "{}-{}",
-            original.name,
-            setting.label().replace([' ', '/'], "_")
-        );
+        let stem = unique_stem(original, &setting.label());
         let (file, format_name) = match setting {
             Setting::Av1Crf(_) => (workdir.join(format!("{stem}.obu")), "obu"),
             Setting::X264Kbps(_) => (workdir.join(format!("{stem}.264")), "h264"),
@@ -232,28 +235,33 @@ impl Ffmpeg {
                 let mut first = x264("1");
                 first.extend(["-f".into(), "null".into()]);
                 let first: Vec<&str> = first.iter().map(String::as_str).collect();
-                encode(original, &first, Path::new("-"), &Quiet)?;
+                encode(original, &first, Path::new("-"), progress)?;
                 let mut second = x264("2");
-                second.extend(["-f".into(), format_name.into()]);
+                // x264 writes its options string (about 700 bytes) into the first
+                // frame as an SEI unit: not video, and a fifth of a 4-s clip's lowest
+                // rate. Its decoder does not need it.
+                second.extend([
+                    "-bsf:v".into(),
+                    "filter_units=remove_types=6".into(),
+                    "-f".into(),
+                    format_name.into(),
+                ]);
                 let second: Vec<&str> = second.iter().map(String::as_str).collect();
                 encode(original, &second, file, progress)?;
             }
         }
         let encode_time = start.elapsed();
         progress.advance(frames as u64);
-        let bytes = std::fs::metadata(file)?.len();
+        let bytes = std::fs::metadata(file)
+            .map_err(|e| SweepError::Ffmpeg(format!("ffmpeg wrote no {}: {e}", file.display())))?
+            .len();
 
-        let start = Instant::now();
-        let decoded = decode(file, format_name)?;
-        let decode_time = start.elapsed();
         let mut measure = Measure::new(original, sheet_indices);
-        for (i, frame) in decoded.into_iter().enumerate() {
-            if progress.stop() {
-                return Err(SweepError::Interrupted);
-            }
-            measure.add(i as u64, frame)?;
+        let decode_time = decode(file, format_name, progress, &mut |i, frame| {
+            measure.add(i, frame)?;
             progress.advance(1);
-        }
+            Ok(())
+        })?;
         let Measured {
             quality,
             per_frame,
@@ -291,7 +299,23 @@ impl Ffmpeg {
     }
 }
 
-use crate::Quiet;
+/// Point files of one process never share a name (two points of the same sequence
+/// and setting, two sequences of the same name).
+fn unique_stem(original: &Original, what: &str) -> String {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    let name: String = format!("{}-{what}", original.name)
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("{n}-{name}")
+}
 
 /// libx264 two-pass at `rate`, one keyframe, one thread.
 fn x264_args(rate: &str, pass: &str, passlog: &str) -> Vec<String> {
@@ -339,16 +363,18 @@ fn encode(
     output: &Path,
     progress: &dyn Progress,
 ) -> Result<(), SweepError> {
-    let mut child = Command::new("ffmpeg")
-        .args(["-hide_banner", "-loglevel", "error", "-y"])
-        .args(["-f", "yuv4mpegpipe", "-i", "-", "-an"])
-        .args(codec_args)
-        .arg(output)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
+    let mut child = own_group(
+        Command::new("ffmpeg")
+            .args(["-hide_banner", "-loglevel", "error", "-y"])
+            .args(["-f", "yuv4mpegpipe", "-i", "-", "-an"])
+            .args(codec_args)
+            .arg(output)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
+    )
+    .spawn()
+    .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
     let stdin = child.stdin.take();
     let mut stderr = child.stderr.take();
     let (fed, err_text) = std::thread::scope(|s| {
@@ -376,7 +402,13 @@ fn encode(
         })();
         (fed, err.join().unwrap_or_default())
     });
-    let status = child.wait()?;
+    if matches!(fed, Err(SweepError::Interrupted)) {
+        let _ = child.kill();
+    }
+    let status = wait_or_stop(&mut child, progress)?;
+    if progress.stop() {
+        return Err(SweepError::Interrupted);
+    }
     if !status.success() {
         return Err(SweepError::Ffmpeg(format!(
             "ffmpeg {}: {}",
@@ -387,33 +419,42 @@ fn encode(
     fed
 }
 
-/// The elementary stream decoded back by ffmpeg, every frame in order.
-fn decode(file: &Path, format_name: &str) -> Result<Vec<candide::Frame>, SweepError> {
-    let mut child = Command::new("ffmpeg")
-        .args([
-            "-hide_banner",
-            "-loglevel",
-            "error",
-            "-nostdin",
-            "-threads",
-            "1",
-        ])
-        .args(["-f", format_name, "-i"])
-        .arg(file)
-        .args([
-            "-f",
-            "yuv4mpegpipe",
-            "-pix_fmt",
-            "yuv420p",
-            "-fps_mode",
-            "passthrough",
-            "-",
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
+/// Decodes the elementary stream back with ffmpeg and hands each frame, in order, to
+/// `each`; returns the time spent decoding (waiting for ffmpeg's frames), not measuring.
+fn decode(
+    file: &Path,
+    format_name: &str,
+    progress: &dyn Progress,
+    each: &mut dyn FnMut(u64, candide::Frame) -> Result<(), SweepError>,
+) -> Result<Duration, SweepError> {
+    let start = Instant::now();
+    let mut child = own_group(
+        Command::new("ffmpeg")
+            .args([
+                "-hide_banner",
+                "-loglevel",
+                "error",
+                "-nostdin",
+                "-threads",
+                "1",
+            ])
+            .args(["-f", format_name, "-i"])
+            .arg(file)
+            .args([
+                "-f",
+                "yuv4mpegpipe",
+                "-pix_fmt",
+                "yuv420p",
+                "-fps_mode",
+                "passthrough",
+                "-",
+            ])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped()),
+    )
+    .spawn()
+    .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
     let mut stderr = child.stderr.take();
     let err = std::thread::spawn(move || {
         let mut buf = Vec::new();
@@ -422,24 +463,68 @@ fn decode(file: &Path, format_name: &str) -> Result<Vec<candide::Frame>, SweepEr
         }
         buf
     });
-    let frames = match child.stdout.take() {
-        Some(out) => {
-            let source =
-                FileSource::from_reader(Box::new(out), "ffmpeg", RawOptions::default(), None);
-            source.and_then(|s| s.collect::<Result<Vec<_>, _>>())
+    let mut measuring = Duration::ZERO;
+    let read = (|| -> Result<(), SweepError> {
+        let Some(out) = child.stdout.take() else {
+            return Ok(());
+        };
+        let mut source =
+            FileSource::from_reader(Box::new(out), "ffmpeg", RawOptions::default(), None)?;
+        let mut index = 0;
+        while let Some(frame) = source.next_frame()? {
+            if progress.stop() {
+                return Err(SweepError::Interrupted);
+            }
+            let t = Instant::now();
+            each(index, frame)?;
+            measuring += t.elapsed();
+            index += 1;
         }
-        None => Ok(Vec::new()),
-    };
+        Ok(())
+    })();
+    if read.is_err() {
+        // Its output is no longer read: it would block on a full pipe.
+        let _ = child.kill();
+    }
     let status = child.wait()?;
     let err_text = err.join().unwrap_or_default();
-    if !status.success() {
+    if progress.stop() {
+        return Err(SweepError::Interrupted);
+    }
+    if !status.success() && read.is_ok() {
         return Err(SweepError::Ffmpeg(format!(
             "ffmpeg decoding {}: {}",
             file.display(),
             last_lines(&err_text)
         )));
     }
-    Ok(frames?)
+    read?;
+    Ok(start.elapsed().saturating_sub(measuring))
+}
+
+/// Waits for `child`, killing it when the user asks to stop.
+fn wait_or_stop(
+    child: &mut std::process::Child,
+    progress: &dyn Progress,
+) -> Result<std::process::ExitStatus, SweepError> {
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if progress.stop() {
+            let _ = child.kill();
+            return Ok(child.wait()?);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// ffmpeg in a process group of its own: a Ctrl-C in the terminal reaches the sweep
+/// only, which then stops its children itself (instead of finding them dead and
+/// reporting their points as failures).
+fn own_group(command: &mut Command) -> &mut Command {
+    use std::os::unix::process::CommandExt;
+    command.process_group(0)
 }
 
 /// The size of the stream's first packet (the keyframe with its sequence headers).

@@ -50,8 +50,15 @@ pub enum SweepError {
     Plot(String),
     #[error("decoded {decoded} frames of {frames}")]
     FrameCount { decoded: u64, frames: u64 },
+    #[error("decoded frame {index} came where frame {expected} was due")]
+    FrameOrder { index: u64, expected: u64 },
+    #[error("not a sweep.csv of this version: its header is {found}, expected {expected}")]
+    Header { found: String, expected: String },
     #[error("interrupted")]
     Interrupted,
+    /// A bug: the job's code panicked (the message says where).
+    #[error("panicked: {0}")]
+    Panicked(String),
     /// More frames than a sweep holds in memory for one sequence.
     #[error(
         "{frames} frames of {width}x{height}: over the {limit_mb} MB a sweep holds of one sequence"

@@ -170,7 +170,14 @@ pub fn rate_quality(rows: &[Row], axis: RateAxis, path: &Path) -> Result<(), Swe
     };
     let ok: Vec<&Row> = rows
         .iter()
-        .filter(|r| r.is_ok() && rate(r).is_some_and(|b| b > 0.0) && r.face_psnr_db.is_some())
+        .filter(|r| {
+            // A CSV from elsewhere (--merge) may hold anything: plotters' log axis loops
+            // forever on a non-finite range.
+            r.is_ok()
+                && rate(r).is_some_and(|b| b.is_finite() && (1e-3..=1e12).contains(&b))
+                && r.face_psnr_db
+                    .is_some_and(|v| v.is_finite() && v.abs() <= 1e3)
+        })
         .collect();
     let mut sequences: Vec<&str> = ok.iter().map(|r| r.sequence.as_str()).collect();
     sequences.sort();
@@ -187,6 +194,12 @@ pub fn rate_quality(rows: &[Row], axis: RateAxis, path: &Path) -> Result<(), Swe
     }
     if ok.is_empty() {
         (x0, x1, y0, y1) = (100.0, 100_000.0, 10.0, 40.0);
+    }
+    // At least a decade, so that the log axis has labels.
+    let (mut x0, mut x1) = (x0 / 1.3, x1 * 1.3);
+    if x1 / x0 < 10.0 {
+        let middle = (x0 * x1).sqrt();
+        (x0, x1) = (middle / 10f64.sqrt(), middle * 10f64.sqrt());
     }
     let (caption, x_desc) = match axis {
         RateAxis::AllIn => (
@@ -206,10 +219,7 @@ pub fn rate_quality(rows: &[Row], axis: RateAxis, path: &Path) -> Result<(), Swe
             .margin(16)
             .x_label_area_size(50)
             .y_label_area_size(60)
-            .build_cartesian_2d(
-                ((x0 / 1.3)..(x1 * 1.3)).log_scale(),
-                (y0 - 1.0).floor()..(y1 + 1.0).ceil(),
-            )
+            .build_cartesian_2d((x0..x1).log_scale(), (y0 - 1.0).floor()..(y1 + 1.0).ceil())
             .map_err(plot_error)?;
         chart
             .configure_mesh()
@@ -271,7 +281,7 @@ pub fn per_frame(
         .iter()
         .flat_map(|(_, q)| q.iter().filter_map(|f| f.face_psnr_db));
     let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values {
+    for v in values.filter(|v| v.is_finite()) {
         y0 = y0.min(v);
         y1 = y1.max(v);
     }
@@ -306,7 +316,7 @@ pub fn per_frame(
             // One line per run of frames with a face.
             let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
             for f in q {
-                match f.face_psnr_db {
+                match f.face_psnr_db.filter(|v| v.is_finite()) {
                     Some(v) => runs
                         .last_mut()
                         .into_iter()

@@ -55,7 +55,13 @@ impl<'a> Measure<'a> {
     /// Adds the decoded frame `index`; every index must come once, in order.
     pub(crate) fn add(&mut self, index: u64, decoded: Frame) -> Result<(), SweepError> {
         let frames = self.original.frames.len() as u64;
-        if index != self.next || index >= frames {
+        if index != self.next {
+            return Err(SweepError::FrameOrder {
+                index,
+                expected: self.next,
+            });
+        }
+        if index >= frames {
             return Err(SweepError::FrameCount {
                 decoded: index + 1,
                 frames,
@@ -145,8 +151,10 @@ pub fn facecodec(
     let encode_time = start.elapsed();
 
     let mut measure = Measure::new(original, sheet_indices);
+    // Timed like the encode: from making the decoder to its last frame.
+    let start = Instant::now();
     let mut decoder = Decoder::new(model.clone());
-    let mut decode_time = Duration::ZERO;
+    let mut decode_time = start.elapsed();
     decoder.send_bytes(&stream);
     decoder.end_of_input();
     loop {

@@ -66,10 +66,16 @@ impl Row {
     }
 }
 
-/// Reads the rows of one or more `sweep.csv` files (shards), checking that each has
-/// the same header.
+/// Reads the rows of a `sweep.csv` (a shard's), whose header must be this version's.
 pub fn read_csv(path: &std::path::Path) -> Result<Vec<Row>, crate::SweepError> {
     let mut reader = csv::Reader::from_path(path)?;
+    let found: Vec<String> = reader.headers()?.iter().map(String::from).collect();
+    if found != header() {
+        return Err(crate::SweepError::Header {
+            found: found.join(","),
+            expected: header().join(","),
+        });
+    }
     let mut rows = Vec::new();
     for r in reader.deserialize() {
         rows.push(r?);

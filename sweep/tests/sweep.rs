@@ -186,7 +186,7 @@ fn sweep_of_the_committed_clip_matches_the_libraries_and_writes_its_pictures() {
         / 30.0;
     close(rows[1].face_psnr_db, mean, "per-frame mean");
 
-    // Shards merge: two copies of the rows, one header, one plot.
+    // Shards merge: two copies of the rows, one header, the plots.
     let merged = dir.join("merged");
     let csv = out.join("sweep.csv");
     let result = run(
@@ -207,7 +207,11 @@ fn sweep_of_the_committed_clip_matches_the_libraries_and_writes_its_pictures() {
         String::from_utf8_lossy(&result.stderr)
     );
     let both: Vec<Row> = read_csv(&merged.join("sweep.csv")).unwrap();
-    assert_eq!(both, [rows.clone(), rows].concat());
+    // By sequence, each one's rows in the order of the files.
+    let mut expected = [rows.clone(), rows].concat();
+    expected.sort_by(|a, b| a.sequence.cmp(&b.sequence));
+    assert_eq!(both, expected);
+    assert_eq!(both[0], both[2]);
     assert_eq!(png_size(&merged.join("sweep.png")), (1480, 800));
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -220,6 +224,10 @@ fn bad_options_are_usage_errors_before_any_work() {
         (vec!["--rates", "50"], "outside"),
         (vec!["--shard", "3/2"], "K/N"),
         (vec!["--rates", "abc"], "invalid"),
+        (vec!["--rates", "300,1000,300"], "300 is given twice"),
+        (vec!["--av1-crf", "70"], "outside libaom's 0..=63"),
+        (vec!["--jobs", "0"], "at least 1"),
+        (vec!["--merge", "--sheets"], "cannot be used with"),
     ] {
         let mut all = vec![clip.to_str().unwrap(), "--out", dir.to_str().unwrap()];
         all.extend(args.iter().copied());
@@ -229,6 +237,25 @@ fn bad_options_are_usage_errors_before_any_work() {
         assert!(stderr.contains(says), "{args:?}: {stderr}");
     }
     assert!(!dir.join("sweep.csv").exists());
+    // A CSV that is not a sweep's is refused by --merge, by name.
+    let other = dir.join("other.csv");
+    std::fs::write(&other, "sequence,codec\na,b\n").unwrap();
+    let r = run(
+        SWEEP,
+        &[
+            "--merge",
+            other.to_str().unwrap(),
+            "--out",
+            dir.join("m").to_str().unwrap(),
+        ],
+        b"",
+    );
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("other.csv: not a sweep.csv of this version"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -23,7 +23,9 @@ use facecodec_video::VideoFormat;
 use indicatif::{ProgressBar, ProgressStyle};
 use schedule::{Job, Points, Schedule, Spec};
 use std::collections::BTreeMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -32,24 +34,14 @@ fn main() {
     exit_with("sweep", run(&args));
 }
 
-/// Progress on the bar; Ctrl-C stops.
-struct Bar(ProgressBar);
-
-impl Progress for Bar {
-    fn advance(&self, frames: u64) {
-        self.0.inc(frames);
-    }
-    fn stop(&self) -> bool {
-        interrupt::interrupted()
-    }
-}
-
 /// What workers tell the main thread.
 enum Message {
     Loaded {
         sequence: usize,
         result: Result<Loaded, SweepError>,
         notices: Vec<String>,
+        /// Frames it counted on the progress bar.
+        advanced: u64,
     },
     Point {
         sequence: usize,
@@ -91,6 +83,62 @@ fn codec_and_setting(spec: &Spec) -> (String, String) {
     }
 }
 
+/// Options that clap cannot check alone; repeated values are refused (two identical
+/// points would be one curve and one picture twice).
+fn check_options(args: &Args) -> Result<(), Failure> {
+    if args.rates.is_empty() && !args.compare_ffmpeg {
+        return Err(usage("--rates: give at least one bit rate"));
+    }
+    for &r in &args.rates {
+        if !(MIN_BITRATE_BPS..=MAX_BITRATE_BPS).contains(&r) {
+            return Err(usage(format!(
+                "--rates: {r} bit/s is outside {MIN_BITRATE_BPS}..={MAX_BITRATE_BPS}"
+            )));
+        }
+    }
+    if let Some(q) = args.av1_crf.iter().find(|&&q| q > 63) {
+        return Err(usage(format!("--av1-crf: {q} is outside libaom's 0..=63")));
+    }
+    if let Some(list) = &args.x264_kbps {
+        if list.contains(&0) {
+            return Err(usage("--x264-kbps: 0 kbit/s"));
+        }
+    }
+    if args.jobs == Some(0) {
+        return Err(usage("--jobs: at least 1"));
+    }
+    let repeated = |values: Vec<String>| {
+        let mut seen = std::collections::BTreeSet::new();
+        values.into_iter().find(|v| !seen.insert(v.clone()))
+    };
+    let checks = [
+        (
+            "--rates",
+            repeated(args.rates.iter().map(|r| r.to_string()).collect()),
+        ),
+        (
+            "--av1-crf",
+            repeated(args.av1_crf.iter().map(|q| q.to_string()).collect()),
+        ),
+        (
+            "--x264-kbps",
+            repeated(
+                args.x264_kbps
+                    .iter()
+                    .flatten()
+                    .map(|k| k.to_string())
+                    .collect(),
+            ),
+        ),
+    ];
+    for (option, value) in checks {
+        if let Some(v) = value {
+            return Err(usage(format!("{option}: {v} is given twice")));
+        }
+    }
+    Ok(())
+}
+
 /// Folders become their .y4m and .yuv files, sorted by name; files stay as given (a
 /// missing one becomes a row with its error).
 fn expand(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, Failure> {
@@ -126,6 +174,8 @@ fn merge(args: &Args) -> Result<bool, Failure> {
     for p in &args.inputs {
         rows.extend(read_csv(p).map_err(|e| format!("{}: {e}", p.display()))?);
     }
+    // By sequence, each one's points in the order its shard wrote them.
+    rows.sort_by(|a, b| a.sequence.cmp(&b.sequence));
     create_out(&args.out)?;
     let csv = args.out.join("sweep.csv");
     write_sorted(&csv, &rows)?;
@@ -177,6 +227,7 @@ fn compare_specs(
     ffmpeg: &Ffmpeg,
     original: &Original,
     workdir: &Path,
+    progress: &dyn Progress,
     notices: &mut Vec<String>,
 ) -> Vec<Spec> {
     let mut specs = Vec::new();
@@ -190,8 +241,9 @@ fn compare_specs(
     if ffmpeg.x264 {
         let kbps = match &args.x264_kbps {
             Some(list) => list.clone(),
-            None => match ffmpeg.x264_min_kbps(original, workdir) {
+            None => match ffmpeg.x264_min_kbps(original, workdir, progress) {
                 Ok(m) => vec![m, 2 * m, 4 * m],
+                Err(SweepError::Interrupted) => Vec::new(),
                 Err(e) => {
                     notices.push(format!(
                         "{}: x264 did not say its lowest rate ({e}): no x264 points (give --x264-kbps)",
@@ -224,10 +276,13 @@ fn planned_points(args: &Args, ffmpeg: Option<&Ffmpeg>) -> u64 {
 
 fn summary_line(row: &Row) -> String {
     if !row.is_ok() {
-        return format!(
-            "{} {} {}: {}",
-            row.sequence, row.codec, row.setting, row.error
-        );
+        let what = [row.sequence.as_str(), &row.codec, &row.setting]
+            .iter()
+            .filter(|s| !s.is_empty())
+            .copied()
+            .collect::<Vec<_>>()
+            .join(" ");
+        return format!("{what}: {}", row.error);
     }
     let f = |v: Option<f64>, digits: usize| v.map_or("-".into(), |v| format!("{v:.digits$}"));
     format!(
@@ -307,6 +362,155 @@ fn sheet_label(spec: &Spec, row: &Row) -> Vec<String> {
     ]
 }
 
+/// What every worker shares.
+struct Context<'a> {
+    args: &'a Args,
+    schedule: &'a Schedule,
+    bar: &'a ProgressBar,
+    model: &'a candide::Model,
+    sequences: &'a [PathBuf],
+    ffmpeg: Option<&'a Ffmpeg>,
+    workdir: &'a Path,
+}
+
+/// One job's progress: on the bar, and counted, so that whatever a job that ends early
+/// did not do can be settled.
+struct Counted<'a> {
+    bar: &'a ProgressBar,
+    done: AtomicU64,
+}
+
+impl Progress for Counted<'_> {
+    fn advance(&self, frames: u64) {
+        self.done.fetch_add(frames, Ordering::Relaxed);
+        self.bar.inc(frames);
+    }
+    fn stop(&self) -> bool {
+        interrupt::interrupted()
+    }
+}
+
+/// A panic's message, for the row of the job it ended.
+fn panic_message(payload: Box<dyn std::any::Any + Send>) -> SweepError {
+    let text = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".into());
+    SweepError::Panicked(text)
+}
+
+impl Context<'_> {
+    /// Runs one job and sends what it gave; false: the main thread is gone.
+    fn run_job(&self, job: Job, tx: &crossbeam_channel::Sender<Message>) -> bool {
+        let progress = Counted {
+            bar: self.bar,
+            done: AtomicU64::new(0),
+        };
+        match job {
+            Job::Load(i) => {
+                let mut notices = Vec::new();
+                let loaded =
+                    catch_unwind(AssertUnwindSafe(|| self.load(i, &progress, &mut notices)))
+                        .unwrap_or_else(|p| Err(panic_message(p)));
+                let (result, points) = match loaded {
+                    Ok((l, p)) => (Ok(l), Some(p)),
+                    Err(e) => (Err(e), None),
+                };
+                // The main thread hears of the sequence before any of its points.
+                let sent = tx
+                    .send(Message::Loaded {
+                        sequence: i,
+                        result,
+                        notices,
+                        advanced: progress.done.load(Ordering::Relaxed),
+                    })
+                    .is_ok();
+                self.schedule.loaded(i, points);
+                sent
+            }
+            Job::Point {
+                sequence,
+                original,
+                sheet_indices,
+                order,
+                spec,
+            } => {
+                let result = catch_unwind(AssertUnwindSafe(|| match (spec, self.ffmpeg) {
+                    (Spec::Facecodec(b), _) => {
+                        facecodec(&original, self.model, b, &sheet_indices, &progress)
+                    }
+                    (Spec::Compare(s), Some(f)) => {
+                        f.run(&original, s, self.workdir, &sheet_indices, &progress)
+                    }
+                    (Spec::Compare(_), None) => Err(SweepError::Ffmpeg("no ffmpeg".into())),
+                }))
+                .unwrap_or_else(|p| Err(panic_message(p)));
+                // A point that ended early leaves its share of the bar done all the same.
+                let planned = work_frames(original.frames.len() as u64);
+                self.bar
+                    .inc(planned.saturating_sub(progress.done.load(Ordering::Relaxed)));
+                tx.send(Message::Point {
+                    sequence,
+                    order,
+                    spec,
+                    result: result.map(Box::new),
+                })
+                .is_ok()
+            }
+        }
+    }
+
+    /// Reads sequence `i` and plans its points.
+    fn load(
+        &self,
+        i: usize,
+        progress: &dyn Progress,
+        notices: &mut Vec<String>,
+    ) -> Result<(Loaded, Points), SweepError> {
+        let o = Original::load(&self.sequences[i], progress)?;
+        let indices = if self.args.sheets {
+            o.sheet_indices(SHEET_FRAMES)
+        } else {
+            Vec::new()
+        };
+        let mut specs: Vec<Spec> = self
+            .args
+            .rates
+            .iter()
+            .map(|&b| Spec::Facecodec(b))
+            .collect();
+        if let Some(f) = self.ffmpeg {
+            specs.extend(compare_specs(
+                self.args,
+                f,
+                &o,
+                self.workdir,
+                progress,
+                notices,
+            ));
+        }
+        let sheet = indices
+            .iter()
+            .map(|&k| (k, o.frames[k as usize].clone()))
+            .collect();
+        let loaded = Loaded {
+            format: o.format,
+            frames: o.frames.len() as u64,
+            sheet,
+            points: specs.len(),
+        };
+        Ok((
+            loaded,
+            Points {
+                original: Arc::new(o),
+                sheet_indices: Arc::new(indices),
+                specs,
+            },
+        ))
+    }
+}
+
 fn run(args: &Args) -> Result<bool, Failure> {
     if args.merge {
         return merge(args);
@@ -320,19 +524,26 @@ fn run(args: &Args) -> Result<bool, Failure> {
             .filter(|(i, _)| i % n == k - 1)
             .map(|(_, p)| p)
             .collect();
-        if sequences.is_empty() {
-            return Err(usage(format!("shard {k}/{n} has no sequences")));
-        }
     }
-    if args.rates.is_empty() && !args.compare_ffmpeg {
-        return Err(usage("--rates: give at least one bit rate"));
-    }
-    for &r in &args.rates {
-        if !(MIN_BITRATE_BPS..=MAX_BITRATE_BPS).contains(&r) {
+    check_options(args)?;
+    // The outputs are named by the sequence's file name: two of one name would mix.
+    let mut names: BTreeMap<String, &Path> = BTreeMap::new();
+    for p in &sequences {
+        if let Some(other) = names.insert(name_of(p), p) {
             return Err(usage(format!(
-                "--rates: {r} bit/s is outside {MIN_BITRATE_BPS}..={MAX_BITRATE_BPS}"
+                "{} and {} have the same name: the CSV and the pictures name a sequence by its file name; rename one",
+                other.display(),
+                p.display()
             )));
         }
+    }
+    if let (true, Some((k, n))) = (sequences.is_empty(), args.shard) {
+        // A batch array larger than the corpus: this shard has nothing to do, which is
+        // not a failure; its CSV (a header) still merges.
+        create_out(&args.out)?;
+        write_sorted(&args.out.join("sweep.csv"), &[])?;
+        eprintln!("sweep: shard {k}/{n} has no sequences: an empty sweep.csv");
+        return Ok(true);
     }
     let model = load_model(args.model.as_deref())?;
     create_out(&args.out)?;
@@ -355,7 +566,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .clamp(1, 256);
+        .min(256);
     interrupt::install();
 
     // Progress in frames: reading each sequence (its face masks), then each point's
@@ -385,7 +596,6 @@ fn run(args: &Args) -> Result<bool, Failure> {
     let mut planned_points_total = points_per_sequence * sequence_count as u64;
     let mut done_points = 0usize;
     bar.set_message(points_message(0, planned_points_total));
-    let progress = Bar(bar.clone());
     let say = |line: String| {
         if !args.quiet {
             bar.suspend(|| eprintln!("{line}"));
@@ -406,89 +616,22 @@ fn run(args: &Args) -> Result<bool, Failure> {
         (0..sequences.len()).map(|_| Collected::default()).collect();
     let mut failure: Option<Failure> = None;
 
+    let context = Context {
+        args,
+        schedule: &schedule,
+        bar: &bar,
+        model: &model,
+        sequences: &sequences,
+        ffmpeg: ffmpeg.as_ref(),
+        workdir: &workdir,
+    };
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             let tx = tx.clone();
-            let (schedule, progress, model, sequences, ffmpeg, workdir) =
-                (&schedule, &progress, &model, &sequences, &ffmpeg, &workdir);
+            let context = &context;
             scope.spawn(move || {
-                while let Some(job) = schedule.next(&interrupt::interrupted) {
-                    let message = match job {
-                        Job::Load(i) => {
-                            let mut notices = Vec::new();
-                            let result = Original::load(&sequences[i], progress).map(|o| {
-                                let indices = if args.sheets {
-                                    o.sheet_indices(SHEET_FRAMES)
-                                } else {
-                                    Vec::new()
-                                };
-                                let mut specs: Vec<Spec> =
-                                    args.rates.iter().map(|&b| Spec::Facecodec(b)).collect();
-                                if let Some(f) = ffmpeg {
-                                    specs.extend(compare_specs(args, f, &o, workdir, &mut notices));
-                                }
-                                let sheet = indices
-                                    .iter()
-                                    .map(|&k| (k, o.frames[k as usize].clone()))
-                                    .collect();
-                                let loaded = Loaded {
-                                    format: o.format,
-                                    frames: o.frames.len() as u64,
-                                    sheet,
-                                    points: specs.len(),
-                                };
-                                (loaded, Arc::new(o), Arc::new(indices), specs)
-                            });
-                            let result = match result {
-                                Ok((loaded, original, indices, specs)) => {
-                                    schedule.loaded(
-                                        i,
-                                        Some(Points {
-                                            original,
-                                            sheet_indices: indices,
-                                            specs,
-                                        }),
-                                    );
-                                    Ok(loaded)
-                                }
-                                Err(e) => {
-                                    schedule.loaded(i, None);
-                                    Err(e)
-                                }
-                            };
-                            Message::Loaded {
-                                sequence: i,
-                                result,
-                                notices,
-                            }
-                        }
-                        Job::Point {
-                            sequence,
-                            original,
-                            sheet_indices,
-                            order,
-                            spec,
-                        } => {
-                            let result = match (spec, ffmpeg) {
-                                (Spec::Facecodec(b), _) => {
-                                    facecodec(&original, model, b, &sheet_indices, progress)
-                                }
-                                (Spec::Compare(s), Some(f)) => {
-                                    f.run(&original, s, workdir, &sheet_indices, progress)
-                                }
-                                (Spec::Compare(_), None) => {
-                                    Err(SweepError::Ffmpeg("no ffmpeg".into()))
-                                }
-                            };
-                            Message::Point {
-                                sequence,
-                                order,
-                                spec,
-                                result: result.map(Box::new),
-                            }
-                        }
-                    };
-                    if tx.send(message).is_err() {
+                while let Some(job) = context.schedule.next(&interrupt::interrupted) {
+                    if !context.run_job(job, &tx) {
                         break;
                     }
                 }
@@ -501,6 +644,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
                     sequence,
                     result,
                     notices,
+                    advanced,
                 } => {
                     for n in notices {
                         say(format!("sweep: {n}"));
@@ -521,11 +665,15 @@ fn run(args: &Args) -> Result<bool, Failure> {
                             c.original_sheet = l.sheet;
                             continue;
                         }
-                        Err(SweepError::Interrupted) => continue,
                         Err(e) => {
+                            // What it read stays counted; its points will not run.
                             bar.set_length(
-                                bar.length().unwrap_or(0).saturating_sub(planned[sequence]),
+                                (bar.length().unwrap_or(0) + advanced)
+                                    .saturating_sub(planned[sequence]),
                             );
+                            if matches!(e, SweepError::Interrupted) {
+                                continue;
+                            }
                             planned_points_total =
                                 planned_points_total.saturating_sub(points_per_sequence);
                             bar.set_message(points_message(done_points, planned_points_total));
