@@ -5,7 +5,7 @@
 //! container bytes counted), and is decoded back and measured on the same face masks.
 
 use crate::original::Original;
-use crate::point::{fill_quality, fps, Measure, Measured, PointResult};
+use crate::point::{fps, Measure, PointResult};
 use crate::row::{Row, AV1, X264};
 use crate::{Progress, SweepError};
 use facecodec_video::FrameSource;
@@ -262,18 +262,14 @@ impl Ffmpeg {
             progress.advance(1);
             Ok(())
         })?;
-        let Measured {
-            quality,
-            per_frame,
-            sheet,
-        } = measure.finish()?;
+        let measured = measure.finish()?;
         let startup = if self.ffprobe {
             first_packet_bytes(file)?
         } else {
             None
         };
         let duration = original.duration_s();
-        let mut row = Row {
+        let row = Row {
             sequence: original.name.clone(),
             codec: setting.codec().into(),
             setting: setting.label(),
@@ -290,12 +286,7 @@ impl Ffmpeg {
             decode_fps: Some(fps(frames, decode_time)),
             ..Row::default()
         };
-        fill_quality(&mut row, &quality);
-        Ok(PointResult {
-            row,
-            per_frame,
-            sheet,
-        })
+        Ok(measured.into_result(row))
     }
 }
 

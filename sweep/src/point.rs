@@ -32,6 +32,23 @@ pub(crate) struct Measured {
     pub(crate) sheet: Vec<(u64, Frame)>,
 }
 
+impl Measured {
+    /// The point's result: `row` (its rate and speed columns) with these figures.
+    pub(crate) fn into_result(self, mut row: Row) -> PointResult {
+        let q = &self.quality;
+        row.face_psnr_db = q.face_psnr_db;
+        row.face_psnr_pooled_db = q.face_psnr_pooled_db;
+        row.frame_psnr_db = Some(q.frame_psnr_db);
+        row.face_frames = Some(q.face_psnr_frames);
+        row.frames_below_15_db = Some(q.face_frames_below_15_db);
+        PointResult {
+            row,
+            per_frame: self.per_frame,
+            sheet: self.sheet,
+        }
+    }
+}
+
 /// Decoded frames against the original, in order, with the original's masks.
 pub(crate) struct Measure<'a> {
     original: &'a Original,
@@ -95,15 +112,6 @@ impl<'a> Measure<'a> {
             sheet: self.sheet,
         })
     }
-}
-
-/// The quality columns of a row.
-pub(crate) fn fill_quality(row: &mut Row, q: &QualitySummary) {
-    row.face_psnr_db = q.face_psnr_db;
-    row.face_psnr_pooled_db = q.face_psnr_pooled_db;
-    row.frame_psnr_db = Some(q.frame_psnr_db);
-    row.face_frames = Some(q.face_psnr_frames);
-    row.frames_below_15_db = Some(q.face_frames_below_15_db);
 }
 
 pub(crate) fn fps(frames: usize, time: Duration) -> f64 {
@@ -174,13 +182,9 @@ pub fn facecodec(
         }
     }
     decoder.outcome()?;
-    let Measured {
-        quality,
-        per_frame,
-        sheet,
-    } = measure.finish()?;
+    let measured = measure.finish()?;
     let frames = original.frames.len();
-    let mut row = Row {
+    let row = Row {
         sequence: original.name.clone(),
         codec: FACECODEC.into(),
         setting: facecodec_setting(bitrate_bps),
@@ -196,10 +200,5 @@ pub fn facecodec(
         windows_over: Some(stats.window_violations + stats.window_10s_violations),
         ..Row::default()
     };
-    fill_quality(&mut row, &quality);
-    Ok(PointResult {
-        row,
-        per_frame,
-        sheet,
-    })
+    Ok(measured.into_result(row))
 }
