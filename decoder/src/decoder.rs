@@ -1,6 +1,6 @@
 //! The decoder state machine.
 
-use candide::{Frame, Model};
+use candide::{Camera, FaceState, Frame, Model};
 use facecodec_protocol::{
     decode_packet_with, DecoderEvent, FrameOrigin, Header, Limits, ProtocolError, StreamDecoder,
     StreamEvent, StreamReader,
@@ -300,6 +300,13 @@ impl Decoder {
 
     pub fn model(&self) -> &Model {
         &self.model
+    }
+
+    /// The model state a frame's parameter vector stands for under the stream's current
+    /// calibration (shape, scale: what the last frame out was rendered with), and the
+    /// camera; None before the first Header.
+    pub fn state(&self, values: &[f32]) -> Option<(FaceState, Camera)> {
+        self.synth.as_ref().map(|s| (s.state(values), *s.camera()))
     }
 
     pub fn header(&self) -> Option<&Header> {

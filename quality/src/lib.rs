@@ -61,12 +61,29 @@ impl FaceRegion {
     /// The face-oval mask of an original frame (255 inside), or None when the mesh finds
     /// no face on it.
     pub fn mask(&mut self, original: &Frame) -> Result<Option<Vec<u8>>, QualityError> {
+        Ok(self.find(original)?.map(|f| f.mask))
+    }
+
+    /// The face found on an original frame: its 468 landmarks and its mask.
+    pub fn find(&mut self, original: &Frame) -> Result<Option<FoundFace>, QualityError> {
         let Some(face) = self.tracker.track(original)? else {
             return Ok(None);
         };
-        let m = face_oval_mask(&face.landmarks, original.width(), original.height());
-        Ok(m.iter().any(|&v| v != 0).then_some(m))
+        let mask = face_oval_mask(&face.landmarks, original.width(), original.height());
+        Ok(mask.iter().any(|&v| v != 0).then_some(FoundFace {
+            landmarks: face.landmarks,
+            mask,
+        }))
     }
+}
+
+/// A face on an original frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoundFace {
+    /// The 468 mesh landmarks, frame pixels.
+    pub landmarks: Vec<glam::DVec3>,
+    /// The filled face oval, 255 inside, one byte per pel.
+    pub mask: Vec<u8>,
 }
 
 /// One frame's figures.

@@ -19,6 +19,9 @@ pub struct Original {
     pub frames: Vec<Frame>,
     /// Per frame: the face mask (255 inside), or None where the mesh found no face.
     pub masks: Vec<Option<Vec<u8>>>,
+    /// Per frame: the 468 mesh landmarks where it found a face (the tracking-error
+    /// reference: where the decoded model's vertices should be).
+    pub landmarks: Vec<Option<Vec<glam::DVec3>>>,
 }
 
 /// The name a sequence goes by: its file name without the extension.
@@ -48,7 +51,7 @@ impl Original {
         let mut source = open(path)?;
         let format = source.format();
         if let Some(n) = source.frame_count() {
-            // Frame plus mask: 1.5 + 1 bytes a pel.
+            // Frame plus mask: 1.5 + 1 bytes a pel (the landmarks are 11 KB a frame).
             let bytes = n * (format.frame_bytes() as u64 + (format.width * format.height) as u64);
             if bytes > MAX_SEQUENCE_BYTES {
                 return Err(SweepError::TooLarge {
@@ -62,11 +65,21 @@ impl Original {
         let mut region = FaceRegion::new(&format).map_err(SweepError::Quality)?;
         let mut frames = Vec::new();
         let mut masks = Vec::new();
+        let mut landmarks = Vec::new();
         while let Some(frame) = source.next_frame()? {
             if progress.stop() {
                 return Err(SweepError::Interrupted);
             }
-            masks.push(region.mask(&frame)?);
+            match region.find(&frame)? {
+                Some(face) => {
+                    masks.push(Some(face.mask));
+                    landmarks.push(Some(face.landmarks));
+                }
+                None => {
+                    masks.push(None);
+                    landmarks.push(None);
+                }
+            }
             frames.push(frame);
             progress.advance(1);
         }
@@ -82,6 +95,7 @@ impl Original {
             format,
             frames,
             masks,
+            landmarks,
         })
     }
 

@@ -7,6 +7,7 @@ use crate::row::{Row, FACECODEC};
 use crate::{Progress, SweepError};
 use candide::{Frame, Model};
 use facecodec_decoder::{Decoder, Output};
+use facecodec_encoder::calibration::mapping_error;
 use facecodec_encoder::{Encoder, EncoderConfig, EncoderOutput};
 use facecodec_quality::{FrameQuality, QualityMeter, QualitySummary};
 use std::time::{Duration, Instant};
@@ -16,6 +17,9 @@ use std::time::{Duration, Instant};
 pub struct PointResult {
     pub row: Row,
     pub per_frame: Vec<FrameQuality>,
+    /// facecodec: per frame, the tracking error (% IOD; None without a face or state);
+    /// empty for the others.
+    pub tracking: Vec<Option<f64>>,
     /// (frame index, decoded frame) at the sheet's indices.
     pub sheet: Vec<(u64, Frame)>,
 }
@@ -44,6 +48,7 @@ impl Measured {
         PointResult {
             row,
             per_frame: self.per_frame,
+            tracking: Vec::new(),
             sheet: self.sheet,
         }
     }
@@ -163,6 +168,7 @@ pub fn facecodec(
     let start = Instant::now();
     let mut decoder = Decoder::new(model.clone());
     let mut decode_time = start.elapsed();
+    let mut tracking = Vec::with_capacity(original.frames.len());
     decoder.send_bytes(&stream);
     decoder.end_of_input();
     loop {
@@ -174,6 +180,17 @@ pub fn facecodec(
         decode_time += t.elapsed();
         match out {
             Some(Output::Frame(f)) => {
+                let landmarks = original
+                    .landmarks
+                    .get(f.index as usize)
+                    .and_then(Option::as_ref);
+                tracking.push(match (landmarks, decoder.state(&f.values)) {
+                    // A frame whose landmarks are no face to fit (a tiny IOD) has no figure.
+                    (Some(l), Some((state, camera))) => mapping_error(model, &camera, &state, l)
+                        .ok()
+                        .map(|e| e.mean_percent),
+                    _ => None,
+                });
                 measure.add(f.index, f.frame)?;
                 progress.advance(1);
             }
@@ -200,5 +217,66 @@ pub fn facecodec(
         windows_over: Some(stats.window_violations + stats.window_10s_violations),
         ..Row::default()
     };
-    Ok(measured.into_result(row))
+    let tracked = TrackingSummary::of(&tracking);
+    let row = Row {
+        tracking_error_median_pct: tracked.map(|t| t.median),
+        tracking_error_p95_pct: tracked.map(|t| t.p95),
+        tracking_error_max_pct: tracked.map(|t| t.max),
+        tracking_error_worst_frame: tracked.map(|t| t.worst_frame),
+        ..row
+    };
+    let mut result = measured.into_result(row);
+    result.tracking = tracking;
+    Ok(result)
+}
+
+/// Median, 95th percentile and largest of the per-frame tracking errors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingSummary {
+    pub median: f64,
+    pub p95: f64,
+    pub max: f64,
+    pub worst_frame: u64,
+}
+
+impl TrackingSummary {
+    /// Over the frames that have a figure (nearest-rank percentiles); None: none has.
+    pub fn of(per_frame: &[Option<f64>]) -> Option<TrackingSummary> {
+        let mut values: Vec<(f64, u64)> = per_frame
+            .iter()
+            .enumerate()
+            .filter_map(|(i, v)| v.filter(|v| v.is_finite()).map(|v| (v, i as u64)))
+            .collect();
+        values.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let rank = |p: f64| {
+            let k = ((p * values.len() as f64).ceil() as usize).clamp(1, values.len());
+            values[k - 1].0
+        };
+        let &(max, worst_frame) = values.last()?;
+        Some(TrackingSummary {
+            median: rank(0.5),
+            p95: rank(0.95),
+            max,
+            worst_frame,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracking_summary_takes_nearest_rank_percentiles_over_the_frames_with_a_figure() {
+        assert_eq!(TrackingSummary::of(&[None, None]), None);
+        // 1..=20 % on frames 0..20, frame 20 without a figure, frame 21 the worst.
+        let mut v: Vec<Option<f64>> = (1..=20).map(|k| Some(k as f64)).collect();
+        v.push(None);
+        v.push(Some(50.0));
+        let t = TrackingSummary::of(&v).unwrap();
+        assert_eq!(
+            (t.median, t.p95, t.max, t.worst_frame),
+            (11.0, 20.0, 50.0, 21)
+        );
+    }
 }

@@ -45,6 +45,14 @@ pub struct Row {
     pub decode_fps: Option<f64>,
     /// facecodec: 2-s and 10-s windows over the rate rule's limits (SPEC §6.1).
     pub windows_over: Option<u64>,
+    /// facecodec: per frame, the mean distance of the decoded (quantised) state's mapped
+    /// Candide vertices from the mesh landmarks found on the original frame, in % of the
+    /// inter-ocular distance (the calibration figure, on every frame with a face): its
+    /// median, 95th percentile (nearest rank) and largest, and the frame of the largest.
+    pub tracking_error_median_pct: Option<f64>,
+    pub tracking_error_p95_pct: Option<f64>,
+    pub tracking_error_max_pct: Option<f64>,
+    pub tracking_error_worst_frame: Option<u64>,
     /// Why there are no figures; empty when there are.
     pub error: String,
 }
@@ -127,6 +135,10 @@ pub fn header() -> Vec<&'static str> {
         "encode_fps",
         "decode_fps",
         "windows_over",
+        "tracking_error_median_pct",
+        "tracking_error_p95_pct",
+        "tracking_error_max_pct",
+        "tracking_error_worst_frame",
         "error",
     ]
 }

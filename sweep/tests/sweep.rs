@@ -4,8 +4,10 @@
 
 use candide::Model;
 use facecodec_decoder::{Decoder, Output};
+use facecodec_encoder::calibration::mapping_error;
 use facecodec_encoder::{Encoder, EncoderConfig, EncoderOutput};
-use facecodec_quality::QualityMeter;
+use facecodec_quality::{FaceRegion, QualityMeter};
+use facecodec_sweep::point::TrackingSummary;
 use facecodec_sweep::row::{read_csv, Row};
 use facecodec_tests::cli::{run, temp_dir};
 use facecodec_tests::fixture;
@@ -26,6 +28,7 @@ struct Independent {
     frame_psnr_db: f64,
     face_frames: u64,
     below_15: u64,
+    tracking: Option<TrackingSummary>,
 }
 
 fn independent(clip: &Path, bitrate: f64) -> Independent {
@@ -52,12 +55,17 @@ fn independent(clip: &Path, bitrate: f64) -> Independent {
     decoder.send_bytes(&stream);
     decoder.end_of_input();
     let mut meter = QualityMeter::new(&format).unwrap();
+    let mut region = FaceRegion::new(&format).unwrap();
+    let mut tracking = Vec::new();
     let mut n = 0;
     while let Some(o) = decoder.receive().unwrap() {
         if let Output::Frame(f) = o {
-            meter
-                .add(f.index, &f.frame, &frames[f.index as usize])
-                .unwrap();
+            let original = &frames[f.index as usize];
+            meter.add(f.index, &f.frame, original).unwrap();
+            let face = region.find(original).unwrap().unwrap();
+            let (state, camera) = decoder.state(&f.values).unwrap();
+            let e = mapping_error(&Model::candide3(), &camera, &state, &face.landmarks).unwrap();
+            tracking.push(Some(e.mean_percent));
             n += 1;
         }
     }
@@ -74,6 +82,7 @@ fn independent(clip: &Path, bitrate: f64) -> Independent {
         frame_psnr_db: q.frame_psnr_db,
         face_frames: q.face_psnr_frames,
         below_15: q.face_frames_below_15_db,
+        tracking: TrackingSummary::of(&tracking),
     }
 }
 
@@ -125,7 +134,9 @@ fn sweep_of_the_committed_clip_matches_the_libraries_and_writes_its_pictures() {
         lines[0],
         "sequence,codec,setting,frames,size,target_bps,parameter_bps,all_in_bps,\
          after_startup_bps,startup_bytes,face_psnr_db,face_psnr_pooled_db,frame_psnr_db,\
-         face_frames,frames_below_15_db,encode_fps,decode_fps,windows_over,error"
+         face_frames,frames_below_15_db,encode_fps,decode_fps,windows_over,\
+         tracking_error_median_pct,tracking_error_p95_pct,tracking_error_max_pct,\
+         tracking_error_worst_frame,error"
     );
     let rows = read_csv(&out.join("sweep.csv")).unwrap();
     // In the order asked: the clip at 300 and 1000 bit/s, then the missing sequence.
@@ -161,6 +172,13 @@ fn sweep_of_the_committed_clip_matches_the_libraries_and_writes_its_pictures() {
         close(row.frame_psnr_db, lib.frame_psnr_db, "frame PSNR");
         assert_eq!(row.face_frames, Some(lib.face_frames));
         assert_eq!(row.frames_below_15_db, Some(lib.below_15));
+        let t = lib.tracking.unwrap();
+        close(row.tracking_error_median_pct, t.median, "tracking median");
+        close(row.tracking_error_p95_pct, t.p95, "tracking p95");
+        close(row.tracking_error_max_pct, t.max, "tracking max");
+        assert_eq!(row.tracking_error_worst_frame, Some(t.worst_frame));
+        // The calibration figure is 2-4 % on a good fit; a tracked clip stays near it.
+        assert!(t.median > 0.5 && t.median < 10.0, "{t:?}");
         // A face codec's figures, not zeros.
         assert!(lib.face_psnr_db > 20.0 && lib.face_frames == 30, "{row:?}");
         assert!(row.encode_fps.is_some_and(|f| f > 0.0) && row.decode_fps.is_some_and(|f| f > 0.0));

@@ -65,8 +65,18 @@ struct Collected {
     format: Option<VideoFormat>,
     outstanding: usize,
     original_sheet: Vec<(u64, Frame)>,
-    /// (order, label, per-frame figures, sheet row)
-    points: Vec<(usize, String, Vec<FrameQuality>, SheetRow)>,
+    points: Vec<PointDone>,
+}
+
+/// What a sequence's pictures need of one finished point.
+struct PointDone {
+    /// Its place among the sequence's points.
+    order: usize,
+    label: String,
+    per_frame: Vec<FrameQuality>,
+    /// facecodec's per-frame tracking error (empty for the others).
+    tracking: Vec<Option<f64>>,
+    sheet: SheetRow,
 }
 
 fn label(spec: &Spec) -> String {
@@ -285,8 +295,11 @@ fn summary_line(row: &Row) -> String {
         return format!("{what}: {}", row.error);
     }
     let f = |v: Option<f64>, digits: usize| v.map_or("-".into(), |v| format!("{v:.digits$}"));
+    let tracking = row
+        .tracking_error_p95_pct
+        .map_or(String::new(), |p| format!("  tracking p95 {p:.1} % IOD"));
     format!(
-        "{:<16} {:<11} {:<17} {:>6} bit/s all-in ({:>5} after start-up)  face {} dB  frame {} dB  <15 dB: {}  enc {} fps  dec {} fps",
+        "{:<16} {:<11} {:<17} {:>6} bit/s all-in ({:>5} after start-up)  face {} dB  frame {} dB  <15 dB: {}{tracking}  enc {} fps  dec {} fps",
         row.sequence,
         row.codec,
         row.setting,
@@ -302,17 +315,29 @@ fn summary_line(row: &Row) -> String {
 
 /// The per-frame outputs and the contact sheet of a sequence whose points are all in.
 fn finish_sequence(args: &Args, name: &str, c: &mut Collected) -> Result<(), SweepError> {
-    c.points.sort_by_key(|p| p.0);
+    c.points.sort_by_key(|p| p.order);
     if args.per_frame && !c.points.is_empty() {
         let curves: Vec<(String, Vec<FrameQuality>)> = c
             .points
             .iter()
-            .map(|(_, l, q, _)| (l.clone(), q.clone()))
+            .map(|p| (p.label.clone(), p.per_frame.clone()))
+            .collect();
+        // facecodec's tracking error per frame, after the face PSNR columns.
+        let tracking: Vec<(&String, &Vec<Option<f64>>)> = c
+            .points
+            .iter()
+            .filter(|p| !p.tracking.is_empty())
+            .map(|p| (&p.label, &p.tracking))
             .collect();
         plot::per_frame(name, &curves, &args.out.join(format!("{name}.frames.png")))?;
         let mut w = csv::Writer::from_path(args.out.join(format!("{name}.frames.csv")))?;
         let mut header = vec!["frame".to_string()];
         header.extend(curves.iter().map(|(l, _)| format!("{l} face_psnr_db")));
+        header.extend(
+            tracking
+                .iter()
+                .map(|(l, _)| format!("{l} tracking_error_pct")),
+        );
         w.write_record(&header)?;
         let frames = curves.iter().map(|(_, q)| q.len()).max().unwrap_or(0);
         for i in 0..frames {
@@ -321,6 +346,14 @@ fn finish_sequence(args: &Args, name: &str, c: &mut Collected) -> Result<(), Swe
                 record.push(
                     q.get(i)
                         .and_then(|f| f.face_psnr_db)
+                        .map_or(String::new(), |v| v.to_string()),
+                );
+            }
+            for (_, t) in &tracking {
+                record.push(
+                    t.get(i)
+                        .copied()
+                        .flatten()
                         .map_or(String::new(), |v| v.to_string()),
                 );
             }
@@ -333,10 +366,14 @@ fn finish_sequence(args: &Args, name: &str, c: &mut Collected) -> Result<(), Swe
             label: vec!["original".into(), name.into()],
             frames: std::mem::take(&mut c.original_sheet),
         }];
-        rows.extend(c.points.iter_mut().map(|(_, _, _, row)| SheetRow {
-            label: std::mem::take(&mut row.label),
-            frames: std::mem::take(&mut row.frames),
-        }));
+        rows.extend(
+            c.points
+                .iter_mut()
+                .map(|PointDone { sheet: row, .. }| SheetRow {
+                    label: std::mem::take(&mut row.label),
+                    frames: std::mem::take(&mut row.frames),
+                }),
+        );
         render(format, &rows).save(args.out.join(format!("{name}.sheet.png")))?;
     }
     c.points.clear();
@@ -698,7 +735,13 @@ fn run(args: &Args) -> Result<bool, Failure> {
                                 label: sheet_label(&spec, &p.row),
                                 frames: p.sheet,
                             };
-                            c.points.push((order, label(&spec), p.per_frame, sheet));
+                            c.points.push(PointDone {
+                                order,
+                                label: label(&spec),
+                                per_frame: p.per_frame,
+                                tracking: p.tracking,
+                                sheet,
+                            });
                             p.row
                         }
                         Err(SweepError::Interrupted) => continue,

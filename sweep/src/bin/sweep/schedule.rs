@@ -136,6 +136,7 @@ mod tests {
             format: VideoFormat::new(8, 8, (30, 1)),
             frames: Vec::new(),
             masks: Vec::new(),
+            landmarks: Vec::new(),
         })
     }
 
