@@ -101,7 +101,18 @@ fn closing_the_window_ends_the_decode_cleanly_and_keeps_the_output() {
         if let Some(id) = id {
             break id;
         }
-        assert!(Instant::now() < deadline, "no window appeared");
+        if Instant::now() >= deadline || child.try_wait().ok().flatten().is_some() {
+            // Say why: the decoder's own account, and whether it was still running.
+            let running = child.try_wait().ok().flatten().is_none();
+            let _ = child.kill();
+            drop(stdin);
+            let o = child.wait_with_output().unwrap();
+            panic!(
+                "no window appeared (decoder {}): {}",
+                if running { "still running" } else { "exited" },
+                stderr(&o)
+            );
+        }
         std::thread::sleep(Duration::from_millis(100));
     };
     Command::new("xdotool")
