@@ -135,17 +135,13 @@ impl Ffmpeg {
     ) -> Result<u32, SweepError> {
         let passlog = workdir.join(format!("{}-pass", unique_stem(original, "probe")));
         let log = passlog.to_string_lossy().into_owned();
-        let args = |pass: &str, format: &str| -> Vec<String> {
+        let pass = |pass: &str| {
             let mut a = x264_args("1k", pass, &log);
-            a.extend(["-f".into(), format.into()]);
+            a.extend(["-f".into(), "null".into()]);
             a
         };
-        let first = args("1", "null");
-        let first: Vec<&str> = first.iter().map(String::as_str).collect();
-        let result = encode(original, &first, Path::new("-"), progress).and_then(|()| {
-            let second = args("2", "null");
-            let second: Vec<&str> = second.iter().map(String::as_str).collect();
-            match encode(original, &second, Path::new("-"), progress) {
+        let result = encode(original, &pass("1"), Path::new("-"), progress).and_then(|()| {
+            match encode(original, &pass("2"), Path::new("-"), progress) {
                 // 1 kbit/s accepted: that is the lowest asked for.
                 Ok(()) => Ok(1),
                 // "requested bitrate is too low. estimated minimum is 4 kbps"
@@ -205,9 +201,8 @@ impl Ffmpeg {
         let frames = original.frames.len();
         let start = Instant::now();
         match setting {
-            Setting::Av1Crf(q) => encode(
-                original,
-                &[
+            Setting::Av1Crf(q) => {
+                let mut av1: Vec<String> = [
                     "-c:v",
                     "libaom-av1",
                     "-cpu-used",
@@ -222,21 +217,19 @@ impl Ffmpeg {
                     ONE_KEYFRAME,
                     "-threads",
                     "1",
-                    "-f",
-                    format_name,
-                ],
-                file,
-                progress,
-            )?,
+                ]
+                .map(String::from)
+                .to_vec();
+                av1.extend(["-f".into(), format_name.into()]);
+                encode(original, &av1, file, progress)?;
+            }
             Setting::X264Kbps(k) => {
                 let rate = format!("{k}k");
                 let log = passlog.to_string_lossy().into_owned();
-                let x264 = |pass: &str| x264_args(&rate, pass, &log);
-                let mut first = x264("1");
+                let mut first = x264_args(&rate, "1", &log);
                 first.extend(["-f".into(), "null".into()]);
-                let first: Vec<&str> = first.iter().map(String::as_str).collect();
                 encode(original, &first, Path::new("-"), progress)?;
-                let mut second = x264("2");
+                let mut second = x264_args(&rate, "2", &log);
                 // x264 writes its options string (about 700 bytes) into the first
                 // frame as an SEI unit: not video, and a fifth of a 4-s clip's lowest
                 // rate. Its decoder does not need it.
@@ -246,7 +239,6 @@ impl Ffmpeg {
                     "-f".into(),
                     format_name.into(),
                 ]);
-                let second: Vec<&str> = second.iter().map(String::as_str).collect();
                 encode(original, &second, file, progress)?;
             }
         }
@@ -286,7 +278,7 @@ impl Ffmpeg {
             decode_fps: Some(fps(frames, decode_time)),
             ..Row::default()
         };
-        Ok(measured.into_result(row))
+        Ok(measured.into_result(row, Vec::new()))
     }
 }
 
@@ -350,7 +342,7 @@ fn remove_passlog(passlog: &Path) {
 /// (`-` with `-f null`: a first pass).
 fn encode(
     original: &Original,
-    codec_args: &[&str],
+    codec_args: &[String],
     output: &Path,
     progress: &dyn Progress,
 ) -> Result<(), SweepError> {
@@ -366,48 +358,51 @@ fn encode(
     )
     .spawn()
     .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
-    let stdin = child.stdin.take();
-    let mut stderr = child.stderr.take();
-    let (fed, err_text) = std::thread::scope(|s| {
-        let err = s.spawn(move || {
-            let mut buf = Vec::new();
-            if let Some(e) = stderr.as_mut() {
-                let _ = e.read_to_end(&mut buf);
+    let err = drain_stderr(&mut child);
+    let fed = (|| -> Result<(), SweepError> {
+        let Some(stdin) = child.stdin.take() else {
+            return Ok(());
+        };
+        let mut sink = Y4mSink::new(std::io::BufWriter::new(stdin), &original.format)?;
+        for (i, f) in original.frames.iter().enumerate() {
+            if progress.stop() {
+                return Err(SweepError::Interrupted);
             }
-            buf
-        });
-        let fed = (|| -> Result<(), SweepError> {
-            let Some(stdin) = stdin else {
-                return Ok(());
-            };
-            let mut sink = Y4mSink::new(std::io::BufWriter::new(stdin), &original.format)?;
-            for (i, f) in original.frames.iter().enumerate() {
-                if progress.stop() {
-                    return Err(SweepError::Interrupted);
-                }
-                sink.write_frame(i as u64, f)?;
-            }
-            sink.flush()?;
-            // Dropping the sink closes ffmpeg's stdin: the end of the input.
-            Ok(())
-        })();
-        (fed, err.join().unwrap_or_default())
-    });
+            sink.write_frame(i as u64, f)?;
+        }
+        sink.flush()?;
+        // Dropping the sink closes ffmpeg's stdin: the end of the input.
+        Ok(())
+    })();
     if matches!(fed, Err(SweepError::Interrupted)) {
         let _ = child.kill();
     }
     let status = wait_or_stop(&mut child, progress)?;
+    let err_text = err.join().unwrap_or_default();
     if progress.stop() {
         return Err(SweepError::Interrupted);
     }
     if !status.success() {
         return Err(SweepError::Ffmpeg(format!(
             "ffmpeg {}: {}",
-            codec_args.get(1).copied().unwrap_or(""),
+            codec_args.get(1).map_or("", String::as_str),
             last_lines(&err_text)
         )));
     }
     fed
+}
+
+/// Reads the child's stderr to its end on a thread of its own (a full pipe would stop
+/// ffmpeg while we write its stdin or read its stdout).
+fn drain_stderr(child: &mut std::process::Child) -> std::thread::JoinHandle<Vec<u8>> {
+    let mut stderr = child.stderr.take();
+    std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        if let Some(e) = stderr.as_mut() {
+            let _ = e.read_to_end(&mut buf);
+        }
+        buf
+    })
 }
 
 /// Decodes the elementary stream back with ffmpeg and hands each frame, in order, to
@@ -446,14 +441,7 @@ fn decode(
     )
     .spawn()
     .map_err(|e| SweepError::Ffmpeg(format!("cannot run ffmpeg: {e}")))?;
-    let mut stderr = child.stderr.take();
-    let err = std::thread::spawn(move || {
-        let mut buf = Vec::new();
-        if let Some(e) = stderr.as_mut() {
-            let _ = e.read_to_end(&mut buf);
-        }
-        buf
-    });
+    let err = drain_stderr(&mut child);
     let mut measuring = Duration::ZERO;
     let read = (|| -> Result<(), SweepError> {
         let Some(out) = child.stdout.take() else {

@@ -1,10 +1,10 @@
-//! A sequence read once: its frames and the face mask of each (the face oval of the
-//! 468-point mesh, [`FaceRegion`]), shared by every point measured on it, so that every
+//! A sequence read once: its frames and the face on each (the face oval of the 468-point
+//! mesh, [`FaceRegion`], and its landmarks), shared by every point measured on it, so that every
 //! codec is judged on the same pixels.
 
 use crate::{Progress, SweepError};
 use candide::Frame;
-use facecodec_quality::FaceRegion;
+use facecodec_quality::{FaceRegion, FoundFace};
 use facecodec_video::{FileSource, FrameSource, RawOptions, VideoFormat};
 use std::path::{Path, PathBuf};
 
@@ -17,11 +17,9 @@ pub struct Original {
     pub path: PathBuf,
     pub format: VideoFormat,
     pub frames: Vec<Frame>,
-    /// Per frame: the face mask (255 inside), or None where the mesh found no face.
-    pub masks: Vec<Option<Vec<u8>>>,
-    /// Per frame: the 468 mesh landmarks where it found a face (the tracking-error
-    /// reference: where the decoded model's vertices should be).
-    pub landmarks: Vec<Option<Vec<glam::DVec3>>>,
+    /// Per frame: the face the mesh found (its mask: the face PSNR's region; its
+    /// landmarks: where the decoded model's vertices should be), None where it found none.
+    pub faces: Vec<Option<FoundFace>>,
 }
 
 /// The name a sequence goes by: its file name without the extension.
@@ -64,29 +62,19 @@ impl Original {
         }
         let mut region = FaceRegion::new(&format).map_err(SweepError::Quality)?;
         let mut frames = Vec::new();
-        let mut masks = Vec::new();
-        let mut landmarks = Vec::new();
+        let mut faces = Vec::new();
         while let Some(frame) = source.next_frame()? {
             if progress.stop() {
                 return Err(SweepError::Interrupted);
             }
-            match region.find(&frame)? {
-                Some(face) => {
-                    masks.push(Some(face.mask));
-                    landmarks.push(Some(face.landmarks));
-                }
-                None => {
-                    masks.push(None);
-                    landmarks.push(None);
-                }
-            }
+            faces.push(region.find(&frame)?);
             frames.push(frame);
             progress.advance(1);
         }
         if frames.is_empty() {
             return Err(SweepError::Empty);
         }
-        if masks.iter().all(Option::is_none) {
+        if faces.iter().all(Option::is_none) {
             return Err(SweepError::NoFace);
         }
         Ok(Original {
@@ -94,8 +82,7 @@ impl Original {
             path: path.to_path_buf(),
             format,
             frames,
-            masks,
-            landmarks,
+            faces,
         })
     }
 
@@ -109,8 +96,8 @@ impl Original {
 
     /// `n` frames spread evenly from the first to the last frame with a face.
     pub fn sheet_indices(&self, n: usize) -> Vec<u64> {
-        let faces: Vec<u64> = (0..self.masks.len() as u64)
-            .filter(|&i| self.masks[i as usize].is_some())
+        let faces: Vec<u64> = (0..self.faces.len() as u64)
+            .filter(|&i| self.faces[i as usize].is_some())
             .collect();
         let (Some(&first), Some(&last)) = (faces.first(), faces.last()) else {
             return Vec::new();

@@ -37,8 +37,9 @@ pub(crate) struct Measured {
 }
 
 impl Measured {
-    /// The point's result: `row` (its rate and speed columns) with these figures.
-    pub(crate) fn into_result(self, mut row: Row) -> PointResult {
+    /// The point's result: `row` (its rate, speed and tracking columns) with these
+    /// figures, and facecodec's per-frame tracking errors (empty for the others).
+    pub(crate) fn into_result(self, mut row: Row, tracking: Vec<Option<f64>>) -> PointResult {
         let q = &self.quality;
         row.face_psnr_db = q.face_psnr_db;
         row.face_psnr_pooled_db = q.face_psnr_pooled_db;
@@ -48,7 +49,7 @@ impl Measured {
         PointResult {
             row,
             per_frame: self.per_frame,
-            tracking: Vec::new(),
+            tracking,
             sheet: self.sheet,
         }
     }
@@ -94,7 +95,7 @@ impl<'a> Measure<'a> {
             index,
             &decoded,
             &self.original.frames[i],
-            self.original.masks[i].as_deref(),
+            self.original.faces[i].as_ref().map(|f| f.mask.as_slice()),
         )?;
         if self.sheet_indices.contains(&index) {
             self.sheet.push((index, decoded));
@@ -180,15 +181,17 @@ pub fn facecodec(
         decode_time += t.elapsed();
         match out {
             Some(Output::Frame(f)) => {
-                let landmarks = original
-                    .landmarks
+                let face = original
+                    .faces
                     .get(f.index as usize)
                     .and_then(Option::as_ref);
-                tracking.push(match (landmarks, decoder.state(&f.values)) {
+                tracking.push(match (face, decoder.state(&f.values)) {
                     // A frame whose landmarks are no face to fit (a tiny IOD) has no figure.
-                    (Some(l), Some((state, camera))) => mapping_error(model, &camera, &state, l)
-                        .ok()
-                        .map(|e| e.mean_percent),
+                    (Some(face), Some((state, camera))) => {
+                        mapping_error(model, &camera, &state, &face.landmarks)
+                            .ok()
+                            .map(|e| e.mean_percent)
+                    }
                     _ => None,
                 });
                 measure.add(f.index, f.frame)?;
@@ -201,6 +204,7 @@ pub fn facecodec(
     decoder.outcome()?;
     let measured = measure.finish()?;
     let frames = original.frames.len();
+    let tracked = TrackingSummary::of(&tracking);
     let row = Row {
         sequence: original.name.clone(),
         codec: FACECODEC.into(),
@@ -215,19 +219,13 @@ pub fn facecodec(
         encode_fps: Some(fps(frames, encode_time)),
         decode_fps: Some(fps(frames, decode_time)),
         windows_over: Some(stats.window_violations + stats.window_10s_violations),
-        ..Row::default()
-    };
-    let tracked = TrackingSummary::of(&tracking);
-    let row = Row {
         tracking_error_median_pct: tracked.map(|t| t.median),
         tracking_error_p95_pct: tracked.map(|t| t.p95),
         tracking_error_max_pct: tracked.map(|t| t.max),
         tracking_error_worst_frame: tracked.map(|t| t.worst_frame),
-        ..row
+        ..Row::default()
     };
-    let mut result = measured.into_result(row);
-    result.tracking = tracking;
-    Ok(result)
+    Ok(measured.into_result(row, tracking))
 }
 
 /// Median, 95th percentile and largest of the per-frame tracking errors.

@@ -80,10 +80,8 @@ struct PointDone {
 }
 
 fn label(spec: &Spec) -> String {
-    match spec {
-        Spec::Facecodec(b) => format!("{FACECODEC} {}", facecodec_setting(*b)),
-        Spec::Compare(s) => format!("{} {}", s.codec(), s.label()),
-    }
+    let (codec, setting) = codec_and_setting(spec);
+    format!("{codec} {setting}")
 }
 
 fn codec_and_setting(spec: &Spec) -> (String, String) {
@@ -676,7 +674,8 @@ fn run(args: &Args) -> Result<bool, Failure> {
         }
         drop(tx);
         for message in rx.iter() {
-            let (sequence, row) = match message {
+            // The row's place in the CSV (sequence, point), and the row.
+            let (key, row) = match message {
                 Message::Loaded {
                     sequence,
                     result,
@@ -715,7 +714,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
                                 planned_points_total.saturating_sub(points_per_sequence);
                             bar.set_message(points_message(done_points, planned_points_total));
                             let name = name_of(&sequences[sequence]);
-                            (sequence, ((sequence, 0), Row::failed(&name, "", "", e)))
+                            ((sequence, 0), Row::failed(&name, "", "", e))
                         }
                     }
                 }
@@ -756,11 +755,9 @@ fn run(args: &Args) -> Result<bool, Failure> {
                             say(format!("sweep: {name}: pictures: {e}"));
                         }
                     }
-                    (sequence, ((sequence, order), row))
+                    ((sequence, order), row)
                 }
             };
-            let _ = sequence;
-            let (key, row) = row;
             say(summary_line(&row));
             if let Err(e) = csv.write(&row) {
                 failure.get_or_insert(Failure::from(format!("{}: {e}", csv_path.display())));

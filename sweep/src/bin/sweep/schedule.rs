@@ -135,8 +135,7 @@ mod tests {
             path: "a.y4m".into(),
             format: VideoFormat::new(8, 8, (30, 1)),
             frames: Vec::new(),
-            masks: Vec::new(),
-            landmarks: Vec::new(),
+            faces: Vec::new(),
         })
     }
 
