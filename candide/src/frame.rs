@@ -40,7 +40,7 @@ impl Plane {
     }
 
     /// Bilinear sample at (x, y) in pixel-centre coordinates, clamped at the borders.
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, x: f32, y: f32) -> f32 {
         let max_x = (self.width - 1) as f32;
         let max_y = (self.height - 1) as f32;
@@ -50,6 +50,22 @@ impl Plane {
         let y0 = y as usize;
         let fx = x - x0 as f32;
         let fy = y - y0 as f32;
+        let w = self.width;
+        // Inside: the 2×2 taps from one slice, one bounds check (the decoder's
+        // per-pixel cost). The same arithmetic as the clamped path below.
+        if x0 + 1 < w && y0 + 1 < self.height {
+            if let Some(taps) = self.data.get(y0 * w + x0..y0 * w + x0 + w + 2) {
+                let (a, b, c, d) = (
+                    taps[0] as f32,
+                    taps[1] as f32,
+                    taps[w] as f32,
+                    taps[w + 1] as f32,
+                );
+                let top = a + (b - a) * fx;
+                let bottom = c + (d - c) * fx;
+                return top + (bottom - top) * fy;
+            }
+        }
         let x1 = (x0 + 1).min(self.width - 1);
         let y1 = (y0 + 1).min(self.height - 1);
         let row0 = &self.data[y0 * self.width..];
@@ -177,4 +193,44 @@ fn resize_nearest(p: &Plane, width: usize, height: usize) -> Plane {
 /// Chroma plane size of a 4:2:0 frame.
 pub fn chroma_size(width: usize, height: usize) -> (usize, usize) {
     (width.div_ceil(2), height.div_ceil(2))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Plane;
+
+    /// The clamped bilinear look-up, written out plainly: what the fast interior path of
+    /// [`Plane::sample`] must equal bit for bit.
+    fn clamped_sample(plane: &Plane, x: f32, y: f32) -> f32 {
+        let x = x.clamp(0.0, (plane.width - 1) as f32);
+        let y = y.clamp(0.0, (plane.height - 1) as f32);
+        let (x0, y0) = (x as usize, y as usize);
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let x1 = (x0 + 1).min(plane.width - 1);
+        let y1 = (y0 + 1).min(plane.height - 1);
+        let at = |x: usize, y: usize| plane.data[y * plane.width + x] as f32;
+        let top = at(x0, y0) + (at(x1, y0) - at(x0, y0)) * fx;
+        let bottom = at(x0, y1) + (at(x1, y1) - at(x0, y1)) * fx;
+        top + (bottom - top) * fy
+    }
+
+    #[test]
+    fn bilinear_sample_equals_the_clamped_look_up_everywhere() {
+        let (w, h) = (13, 9);
+        let data = (0..w * h).map(|i| ((i * 37 + 11) % 251) as u8).collect();
+        let plane = Plane::from_data(w, h, data).unwrap();
+        let mut y = -2.0f32;
+        while y < h as f32 + 2.0 {
+            let mut x = -2.0f32;
+            while x < w as f32 + 2.0 {
+                assert_eq!(
+                    plane.sample(x, y).to_bits(),
+                    clamped_sample(&plane, x, y).to_bits(),
+                    "({x}, {y})"
+                );
+                x += 0.23;
+            }
+            y += 0.31;
+        }
+    }
 }

@@ -314,9 +314,31 @@ impl Renderer {
     }
 }
 
-/// Negated comparisons on purpose: NaN coordinates (a vertex at the camera) must fail
-/// every test and skip the triangle.
-#[allow(clippy::neg_cmp_op_on_partial_ord)]
+/// One row of a triangle's pixels: `y`, the columns `first..=last`, and the
+/// barycentric weights β = `beta_x`·x + `beta_row`, γ = `gamma_x`·x + `gamma_row`.
+#[derive(Debug, Clone, Copy)]
+pub struct Span {
+    pub y: usize,
+    pub first: usize,
+    pub last: usize,
+    pub beta_x: f32,
+    pub beta_row: f32,
+    pub gamma_x: f32,
+    pub gamma_row: f32,
+}
+
+impl Span {
+    /// β and γ at column `x`.
+    #[inline(always)]
+    pub fn weights(&self, x: usize) -> (f32, f32) {
+        let xf = x as f32;
+        (
+            self.beta_x * xf + self.beta_row,
+            self.gamma_x * xf + self.gamma_row,
+        )
+    }
+}
+
 /// Visits every pixel centre inside a triangle given by its three (x, y) corners:
 /// `visit(x, y, β, γ)` with β, γ the barycentric weights of the second and third
 /// corner. A pixel is inside when all three weights are ≥ 0 (either winding).
@@ -326,6 +348,25 @@ pub fn scan_triangle(
     width: usize,
     height: usize,
     mut visit: impl FnMut(usize, usize, f32, f32),
+) {
+    scan_spans(corners, width, height, |span| {
+        for x in span.first..=span.last {
+            let (beta, gamma) = span.weights(x);
+            visit(x, span.y, beta, gamma);
+        }
+    });
+}
+
+/// The rows of [`scan_triangle`], one call per row with pixels.
+/// Negated comparisons on purpose: NaN coordinates (a vertex at the camera) must fail
+/// every test and skip the triangle.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+#[inline(always)]
+pub fn scan_spans(
+    corners: [(f32, f32); 3],
+    width: usize,
+    height: usize,
+    mut visit: impl FnMut(Span),
 ) {
     let [a, b, c] = corners;
     let area = (b.0 - a.0) * (c.1 - a.1) - (c.0 - a.0) * (b.1 - a.1);
@@ -367,19 +408,24 @@ pub fn scan_triangle(
             } else {
                 let x = -k0 / kx;
                 if kx > 0.0 {
-                    lo = lo.max((x - EPS).ceil());
+                    lo = lo.max(ceil_fast(x - EPS));
                 } else {
-                    hi = hi.min((x + EPS).floor());
+                    hi = hi.min(floor_fast(x + EPS));
                 }
             }
         }
         if !(lo <= hi) {
             continue;
         }
-        for x in (lo as usize)..=(hi as usize) {
-            let xf = x as f32;
-            visit(x, y, bx * xf + beta_row, cx * xf + gamma_row);
-        }
+        visit(Span {
+            y,
+            first: lo as usize,
+            last: hi as usize,
+            beta_x: bx,
+            beta_row,
+            gamma_x: cx,
+            gamma_row,
+        });
     }
 }
 
@@ -391,6 +437,8 @@ pub struct Coverage {
     pub height: usize,
     /// Triangle index per pixel, `u32::MAX` where no triangle is visible.
     pub triangle: Vec<u32>,
+    /// Barycentric weights of the triangle's second and third corner; meaningful only
+    /// where `triangle` is not `u32::MAX` (elsewhere left from an earlier use).
     pub beta: Vec<f32>,
     pub gamma: Vec<f32>,
     /// Depth of the visible surface, `f32::INFINITY` where none.
@@ -420,14 +468,11 @@ pub fn coverage_into(
     let n = width * height;
     out.width = width;
     out.height = height;
-    for (buffer, fill) in [
-        (&mut out.beta, 0.0),
-        (&mut out.gamma, 0.0),
-        (&mut out.depth, f32::INFINITY),
-    ] {
-        buffer.clear();
-        buffer.resize(n, fill);
-    }
+    // β and γ are read only where a triangle is: their old values need no clearing.
+    out.beta.resize(n, 0.0);
+    out.gamma.resize(n, 0.0);
+    out.depth.clear();
+    out.depth.resize(n, f32::INFINITY);
     out.triangle.clear();
     out.triangle.resize(n, u32::MAX);
     for (t, face) in faces.iter().enumerate() {
@@ -474,6 +519,8 @@ fn ceil_fast(x: f32) -> f32 {
 }
 
 /// Rasterises one triangle into `plane` (and `plane2` for the second chroma plane).
+/// A row at a time, on slices of the row: the per-pixel work is the depth test and the
+/// look-ups, without the index arithmetic and the fill's match (the decoder's cost).
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN depth must fail the depth test
 fn raster(
     tri: &[Vertex; 3],
@@ -489,31 +536,47 @@ fn raster(
     let (dzb, dzc) = (b.z - a.z, c.z - a.z);
     let (dub, duc) = (b.sx - a.sx, c.sx - a.sx);
     let (dvb, dvc) = (b.sy - a.sy, c.sy - a.sy);
-    scan_triangle(corners, w, h, |x, y, beta, gamma| {
-        let z = a.z + beta * dzb + gamma * dzc;
-        let index = y * w + x;
-        if !(z < depth[index]) {
+    scan_spans(corners, w, h, |span| {
+        let start = span.y * w;
+        let range = start + span.first..start + span.last + 1;
+        let (Some(depth_row), Some(out_row)) = (
+            depth.get_mut(range.clone()),
+            plane.data.get_mut(range.clone()),
+        ) else {
             return;
-        }
-        depth[index] = z;
-        match fill {
-            Fill::Texture(src, src2) => {
-                let u = a.sx + beta * dub + gamma * duc;
-                let v = a.sy + beta * dvb + gamma * dvc;
-                plane.data[index] = (src.sample(u, v) + 0.5) as u8;
-                if let (Some(p2), Some(s2)) = (plane2.as_deref_mut(), src2) {
-                    p2.data[index] = (s2.sample(u, v) + 0.5) as u8;
+        };
+        let mut out2_row = plane2
+            .as_deref_mut()
+            .and_then(|p| p.data.get_mut(range.clone()));
+        let mut mask_row = mask
+            .as_deref_mut()
+            .and_then(|m| m.data.get_mut(range.clone()));
+        for (k, x) in (span.first..=span.last).enumerate() {
+            let (beta, gamma) = span.weights(x);
+            let z = a.z + beta * dzb + gamma * dzc;
+            if !(z < depth_row[k]) {
+                continue;
+            }
+            depth_row[k] = z;
+            match fill {
+                Fill::Texture(src, src2) => {
+                    let u = a.sx + beta * dub + gamma * duc;
+                    let v = a.sy + beta * dvb + gamma * dvc;
+                    out_row[k] = (src.sample(u, v) + 0.5) as u8;
+                    if let (Some(o2), Some(s2)) = (out2_row.as_deref_mut(), src2) {
+                        o2[k] = (s2.sample(u, v) + 0.5) as u8;
+                    }
+                }
+                Fill::Flat(v1, v2) => {
+                    out_row[k] = v1;
+                    if let Some(o2) = out2_row.as_deref_mut() {
+                        o2[k] = v2;
+                    }
                 }
             }
-            Fill::Flat(v1, v2) => {
-                plane.data[index] = v1;
-                if let Some(p2) = plane2.as_deref_mut() {
-                    p2.data[index] = v2;
-                }
+            if let Some(m) = mask_row.as_deref_mut() {
+                m[k] = 255;
             }
-        }
-        if let Some(m) = mask.as_deref_mut() {
-            m.data[index] = 255;
         }
     });
 }

@@ -23,8 +23,8 @@
 //! 0.12-0.19) and it left 0.14° rotation error at CIF, the render cost 0.02-0.03 and
 //! 0.02°.
 //!
-//! Units that move less than `fine_unit_motion` pixels per unit there (the eyelids at
-//! QCIF, ~3 px) are compared in small boxes around their vertices, every pixel the mean
+//! The eyelids, when they move less than `fine_unit_motion` pixels per unit there (at
+//! QCIF, ~3 px), are compared in small boxes around their vertices, every pixel the mean
 //! of 2×2 sub-samples of the reference with its camera blur undone ([`sharpen`]): a
 //! camera pixel integrates its area, and frame 0 is already so blurred. With only one
 //! of the two (sub-samples or sharpening) the eyelids kept 0.04-0.08 mean error at
@@ -32,6 +32,7 @@
 
 use super::image::{GradientImage, Pyramid};
 use super::jacobian::{apply_step, ProjectedJacobians, VertexBasis};
+use super::normal::{MeshNormalEquations, NormalEquations};
 use super::{
     check_frame_size, conclude_frame, AnalysisSetup, FrameAnalysis, MotionEstimator,
     DEFAULT_MIN_VISIBLE,
@@ -50,6 +51,8 @@ pub struct DenseOptions {
     pub iterations_fine: usize,
     /// At most this many samples per level (the finest level is strided to fit).
     pub max_samples: usize,
+    /// At most this many samples on each coarser level (a regular subset).
+    pub max_coarse_samples: usize,
     /// Huber threshold in robust standard deviations.
     pub huber_k: f32,
     /// Prior weight pulling AUs towards 0 (per unit² and sample). Weak: the eyelids
@@ -66,9 +69,14 @@ pub struct DenseOptions {
     pub synthesis_levels: usize,
     /// Below this image motion per unit (pixels) an AU is held at a coarse level.
     pub min_unit_motion: f32,
-    /// Units that move their vertices by less than this many pixels per unit on the
-    /// finest level (the eyelids at QCIF) are compared in an anti-aliased synthesis.
+    /// Units of `fine_units` that move their vertices by less than this many pixels per
+    /// unit on the finest level (the eyelids at QCIF) are compared in an anti-aliased
+    /// synthesis.
     pub fine_unit_motion: f32,
+    /// The units that may get that synthesis. Only the eyelids need it: with the lips
+    /// too (3 px per unit on deadline_qcif) it was a third of the encoder's time, for
+    /// the same face PSNR (measured: ±0.1 dB on the shared sequences).
+    pub fine_units: Vec<candide::Auv>,
     /// Sub-samples per axis of that anti-aliased synthesis.
     pub fine_supersample: usize,
     /// The source's pixels integrate their area (every real camera): the finest level
@@ -83,9 +91,13 @@ impl Default for DenseOptions {
     fn default() -> Self {
         DenseOptions {
             levels: 0,
-            iterations_coarse: 6,
+            // Measured against 6 and 4: the same face PSNR on the shared sequences
+            // (±0.05 dB) and synthetic errors, 1.6 times faster; 2 fine iterations
+            // doubled the eyelid error.
+            iterations_coarse: 3,
             iterations_fine: 4,
             max_samples: 3000,
+            max_coarse_samples: 600,
             huber_k: 1.345,
             unit_prior: 0.05,
             loss_residual: 30.0,
@@ -94,6 +106,7 @@ impl Default for DenseOptions {
             synthesis_levels: 1,
             min_unit_motion: 2.0,
             fine_unit_motion: 4.0,
+            fine_units: vec![candide::Auv::EyesClosed, candide::Auv::UpperLidRaiser],
             fine_supersample: 2,
             area_sampling: true,
         }
@@ -135,109 +148,19 @@ pub struct DenseEstimator {
     target: candide::Coverage,
     /// Per triangle, the linear part of the current-frame → reference map.
     inverse_maps: Vec<[f32; 4]>,
-    /// Per channel, the vertices it moves (for the anti-aliased region).
+    /// Per channel, the vertices it moves (for the anti-aliased region; none for a
+    /// channel outside `fine_units`).
     channel_vertices: Vec<Vec<usize>>,
     fine_points: Vec<candide::ImagePoint>,
     fine_target: candide::Coverage,
     /// The anti-aliased regions of this step (x0, y0, x1, y1, inclusive), disjoint.
     pixel_boxes: Vec<[usize; 4]>,
+    /// Per channel, its largest image motion this step (pixels per unit).
+    channel_motions: Vec<f32>,
+    /// The rows of the anti-aliased eye boxes (several triangles per pixel).
     normal: NormalEquations,
-}
-
-/// Accumulated Gauss-Newton normal equations: JᵀWJ (upper triangle) and JᵀWr.
-///
-/// Rows are gathered in batches of [`Self::BATCH`], stored by parameter, and each batch is
-/// added as dot products over its rows in 8 independent lanes: that vectorises, where a
-/// rank-1 update per row did not (it was a quarter of the analysis time).
-#[derive(Debug, Clone, Default)]
-struct NormalEquations {
-    size: usize,
-    hessian: Vec<f32>,
-    gradient: Vec<f32>,
-    /// Per parameter p, the batch's w·J[p] (`BATCH / 8` lanes of 8).
-    weighted: Vec<[f32; 8]>,
-    /// Per parameter q, the batch's J[q].
-    plain: Vec<[f32; 8]>,
-    residual: Vec<[f32; 8]>,
-    filled: usize,
-    used: usize,
-}
-
-impl NormalEquations {
-    const BATCH: usize = 64;
-    const CHUNKS: usize = Self::BATCH / 8;
-
-    fn reset(&mut self, size: usize) {
-        self.size = size;
-        self.hessian.clear();
-        self.hessian.resize(size * size, 0.0);
-        self.gradient.clear();
-        self.gradient.resize(size, 0.0);
-        for buffer in [&mut self.weighted, &mut self.plain] {
-            buffer.clear();
-            buffer.resize(size * Self::CHUNKS, [0.0; 8]);
-        }
-        self.residual.clear();
-        self.residual.resize(Self::CHUNKS, [0.0; 8]);
-        self.filled = 0;
-        self.used = 0;
-    }
-
-    #[inline]
-    fn add(&mut self, row: &[f32], residual: f32, weight: f32) {
-        let (chunk, lane) = (self.filled / 8, self.filled % 8);
-        for (p, &value) in row[..self.size].iter().enumerate() {
-            self.weighted[p * Self::CHUNKS + chunk][lane] = weight * value;
-            self.plain[p * Self::CHUNKS + chunk][lane] = value;
-        }
-        self.residual[chunk][lane] = residual;
-        self.filled += 1;
-        self.used += 1;
-        if self.filled == Self::BATCH {
-            self.flush();
-        }
-    }
-
-    /// Adds the gathered rows; an incomplete batch is padded with zero rows.
-    fn flush(&mut self) {
-        if self.filled == 0 {
-            return;
-        }
-        for i in self.filled..Self::BATCH {
-            let (chunk, lane) = (i / 8, i % 8);
-            for p in 0..self.size {
-                self.weighted[p * Self::CHUNKS + chunk][lane] = 0.0;
-            }
-        }
-        let n = self.size;
-        for p in 0..n {
-            let a = &self.weighted[p * Self::CHUNKS..(p + 1) * Self::CHUNKS];
-            self.gradient[p] += lane_dot(a, &self.residual);
-            for q in p..n {
-                let b = &self.plain[q * Self::CHUNKS..(q + 1) * Self::CHUNKS];
-                self.hessian[p * n + q] += lane_dot(a, b);
-            }
-        }
-        self.filled = 0;
-    }
-
-    /// JᵀWJ[p][q] for p ≤ q (after [`Self::flush`]).
-    #[inline]
-    fn hessian_at(&self, p: usize, q: usize) -> f32 {
-        self.hessian[p * self.size + q]
-    }
-}
-
-/// Σ a·b over 8-lane chunks, summed per lane first (so it vectorises).
-#[inline]
-fn lane_dot(a: &[[f32; 8]], b: &[[f32; 8]]) -> f32 {
-    let mut acc = [0f32; 8];
-    for (ca, cb) in a.iter().zip(b) {
-        for lane in 0..8 {
-            acc[lane] += ca[lane] * cb[lane];
-        }
-    }
-    acc.iter().sum()
+    /// Every other row (one triangle each).
+    mesh: MeshNormalEquations,
 }
 
 impl DenseEstimator {
@@ -305,13 +228,38 @@ impl DenseEstimator {
                     level.template.push(image.value[i]);
                 }
             }
+            // The coarse levels only bring the state into the finest level's reach: a
+            // regular subset of their samples does (measured: 600 against ~1000 at QCIF/2,
+            // the same face PSNR and synthetic errors, 7 % less analysis).
+            if l > 0 {
+                let cap = options.max_coarse_samples.max(1);
+                let count = level.template.len();
+                if count > cap {
+                    let keep: Vec<usize> = (0..cap).map(|k| k * count / cap).collect();
+                    level.triangle = keep.iter().map(|&i| level.triangle[i]).collect();
+                    level.beta = keep.iter().map(|&i| level.beta[i]).collect();
+                    level.gamma = keep.iter().map(|&i| level.gamma[i]).collect();
+                    level.template = keep.iter().map(|&i| level.template[i]).collect();
+                }
+            }
             levels.push(level);
         }
         let state = setup.calibration.clone();
+        let mesh = MeshNormalEquations::new(&setup.model.faces, basis.shaped.len());
+        let boxed_positions: Vec<usize> = options
+            .fine_units
+            .iter()
+            .filter_map(|&u| model.auv_position(u))
+            .collect();
         let channel_vertices = basis
             .channels
             .iter()
             .map(|c| {
+                let boxed = boxed_positions.contains(&c.positive)
+                    || c.negative.is_some_and(|n| boxed_positions.contains(&n));
+                if !boxed {
+                    return Vec::new();
+                }
                 (0..c.positive_vectors.len())
                     .filter(|&v| {
                         c.positive_vectors[v] != DVec3::ZERO
@@ -340,7 +288,9 @@ impl DenseEstimator {
             fine_points: Vec::new(),
             fine_target: candide::Coverage::default(),
             pixel_boxes: Vec::new(),
+            channel_motions: Vec::new(),
             normal: NormalEquations::default(),
+            mesh,
         })
     }
 
@@ -361,6 +311,7 @@ impl DenseEstimator {
             &self.state,
             true,
         );
+        self.update_channel_motions();
         self.corners.clear();
         self.corners.extend(
             self.projection
@@ -369,6 +320,7 @@ impl DenseEstimator {
                 .map(|p| [p.x as f32, p.y as f32]),
         );
         self.normal.reset(np);
+        self.mesh.reset(n);
         self.residuals.clear();
         let threshold = self.options.huber_k * sigma.max(1.0);
         if level < self.options.synthesis_levels {
@@ -377,6 +329,7 @@ impl DenseEstimator {
             self.accumulate_reference(level, image, threshold);
         }
         self.normal.flush();
+        self.normal.absorb(&self.mesh, &self.projection.rows);
         let data_scale = self.normal.used as f64;
         if self.normal.used < np * 4 {
             return None;
@@ -413,7 +366,7 @@ impl DenseEstimator {
         // until a finer level.
         if level > 0 {
             for k in 0..self.basis.channels.len() {
-                if self.channel_motion(6 + k) < self.options.min_unit_motion {
+                if self.channel_motions[k] < self.options.min_unit_motion {
                     let p = 6 + k;
                     for q in 0..np {
                         h[p * np + q] = 0.0;
@@ -436,27 +389,29 @@ impl DenseEstimator {
         Some((new_sigma, step_size))
     }
 
-    /// Largest image motion (pixels per unit) of parameter `k` over the vertices.
-    fn channel_motion(&self, k: usize) -> f32 {
+    /// Per channel, its largest image motion (pixels per unit) over the vertices, into
+    /// `channel_motions` (once per step: it is read per channel twice).
+    fn update_channel_motions(&mut self) {
         let n = self.projection.parameter_count;
-        self.projection
-            .rows
-            .chunks_exact(2 * n)
-            .map(|row| row[k].hypot(row[n + k]))
-            .fold(0.0, f32::max)
+        let channels = self.basis.channels.len();
+        self.channel_motions.clear();
+        self.channel_motions.resize(channels, 0.0);
+        for row in self.projection.rows.chunks_exact(2 * n) {
+            for (k, largest) in self.channel_motions.iter_mut().enumerate() {
+                let (dj, di) = (row[6 + k], row[n + 6 + k]);
+                *largest = largest.max(dj * dj + di * di);
+            }
+        }
+        self.channel_motions.iter_mut().for_each(|m| *m = m.sqrt());
     }
 
     /// Rows over the reference's face pixels: r = I_t(x(p)) − (g·T + b), each sample
     /// carried to the current frame by its triangle's projection.
     fn accumulate_reference(&mut self, level: usize, image: &GradientImage, threshold: f32) {
-        let n = self.basis.parameter_count();
-        let np = n + 2;
         let lv = &self.levels[level];
-        let rows = &self.projection.rows;
         let faces = &self.setup.model.faces;
-        let mut jrow = vec![0f32; np];
-        let jrow = &mut jrow[..];
         let (gain, offset) = (self.gain as f32, self.offset as f32);
+        let photometric = self.options.photometric;
         for s in 0..lv.template.len() {
             let face = faces[lv.triangle[s] as usize];
             let (b, c) = (lv.beta[s], lv.gamma[s]);
@@ -472,16 +427,15 @@ impl DenseEstimator {
             let t = lv.template[s];
             let r = sample.value - (gain * t + offset);
             self.residuals.push(r.abs());
-            motion_row(
-                rows,
-                n,
+            self.mesh.add(
+                lv.triangle[s] as usize,
                 [ia, ib, ic],
                 [a, b, c],
                 [sample.gx, sample.gy],
-                jrow,
+                photometric_columns(t, photometric),
+                r,
+                huber_weight(r, threshold),
             );
-            set_photometric_columns(jrow, n, t, self.options.photometric);
-            self.normal.add(jrow, r, huber_weight(r, threshold));
         }
     }
 
@@ -494,19 +448,42 @@ impl DenseEstimator {
     /// motion δ moves the rendered content by the barycentric mix of δ, so
     /// ∂R(q)/∂p = −∇R · Σ βₖ ∂vₖ/∂p.
     fn accumulate_synthesis(&mut self, level: usize, image: &GradientImage, threshold: f32) {
-        let n = self.basis.parameter_count();
-        let np = n + 2;
         let lv = &self.levels[level];
         let faces = &self.setup.model.faces;
         self.projection.image_points_into(&mut self.points);
         // Rasterise only the sample grid (pixels 1 + k·stride): barycentric weights and
         // depth are affine, so they are the same as at full size, for 1/stride² the work.
         let stride = lv.stride;
-        let grid_width = image.width.saturating_sub(2).div_ceil(stride);
-        let grid_height = image.height.saturating_sub(2).div_ceil(stride);
+        // Only the cells of the face's bounding box: the rasteriser clears and the loop
+        // below visits the face's area, not the frame's (17 % of a QCIF encode).
+        let [cells_x, cells_y] =
+            [image.width, image.height].map(|extent| extent.saturating_sub(2).div_ceil(stride));
+        let (mut low, mut high) = (
+            glam::DVec2::splat(f64::INFINITY),
+            glam::DVec2::splat(f64::NEG_INFINITY),
+        );
+        for p in &self.points {
+            if p.position.is_finite() {
+                low = low.min(p.position);
+                high = high.max(p.position);
+            }
+        }
+        let cell_range = |lo: f64, hi: f64, cells: usize| {
+            let first = ((lo - 1.0) / stride as f64)
+                .floor()
+                .clamp(0.0, cells as f64) as usize;
+            let end = ((hi - 1.0) / stride as f64 + 1.0)
+                .ceil()
+                .clamp(0.0, cells as f64) as usize;
+            (first, end.max(first))
+        };
+        let (first_x, end_x) = cell_range(low.x, high.x, cells_x);
+        let (first_y, end_y) = cell_range(low.y, high.y, cells_y);
+        let (grid_width, grid_height) = (end_x - first_x, end_y - first_y);
+        let origin = glam::DVec2::new((1 + first_x * stride) as f64, (1 + first_y * stride) as f64);
         points_on_grid(
             &self.points,
-            glam::DVec2::ONE,
+            origin,
             1.0 / stride as f64,
             &mut self.grid_points,
         );
@@ -553,10 +530,8 @@ impl DenseEstimator {
         let boxes = &self.pixel_boxes;
         let faces = &self.setup.model.faces;
         let lv = &self.levels[level];
-        let rows = &self.projection.rows;
-        let mut jrow = vec![0f32; np];
-        let jrow = &mut jrow[..];
         let (gain, offset) = (self.gain as f32, self.offset as f32);
+        let photometric = self.options.photometric;
         let reference = &lv.reference;
         let width = image.width;
         let inside = |x: usize, y: usize| {
@@ -565,9 +540,9 @@ impl DenseEstimator {
                 .any(|&[x0, y0, x1, y1]| x >= x0 && x <= x1 && y >= y0 && y <= y1)
         };
         for gy in 0..grid_height {
-            let y = 1 + gy * stride;
+            let y = 1 + (first_y + gy) * stride;
             for gx in 0..grid_width {
-                let x = 1 + gx * stride;
+                let x = 1 + (first_x + gx) * stride;
                 let i = y * width + x;
                 let g = gy * grid_width + gx;
                 let t = self.target.triangle[g];
@@ -602,11 +577,16 @@ impl DenseEstimator {
                 };
                 let r = image.value[i] - (gain * value + offset);
                 self.residuals.push(r.abs());
-                motion_row(rows, n, [ia, ib, ic], [a, b, c], [rx, ry], jrow);
-                // ∂(g·R)/∂p: the same rounding as g·(∇R·motion).
-                jrow[..n].iter_mut().for_each(|j| *j *= gain);
-                set_photometric_columns(jrow, n, value, self.options.photometric);
-                self.normal.add(jrow, r, huber_weight(r, threshold));
+                // ∂(g·R)/∂p = g·(∇R·motion).
+                self.mesh.add(
+                    t as usize,
+                    [ia, ib, ic],
+                    [a, b, c],
+                    [gain * rx, gain * ry],
+                    photometric_columns(value, photometric),
+                    r,
+                    huber_weight(r, threshold),
+                );
             }
         }
     }
@@ -623,7 +603,7 @@ impl DenseEstimator {
         // Whole pixels, inside the frame's interior like the other samples.
         let clip = |v: f32, hi: usize| (v.max(1.0) as usize).min(hi.saturating_sub(2));
         for (k, vertices) in self.channel_vertices.iter().enumerate() {
-            let motion = self.channel_motion(6 + k);
+            let motion = self.channel_motions[k];
             if motion >= self.options.fine_unit_motion || motion == 0.0 {
                 continue;
             }
@@ -746,26 +726,6 @@ impl DenseEstimator {
     }
 }
 
-/// The geometric part of one Gauss-Newton row: the gradient `g` dotted with the image
-/// motion of a point at barycentric `weights` of the triangle `corners`, per parameter.
-#[inline]
-fn motion_row(
-    rows: &[f32],
-    n: usize,
-    corners: [usize; 3],
-    weights: [f32; 3],
-    g: [f32; 2],
-    jrow: &mut [f32],
-) {
-    let [ra, rb, rc] = corners.map(|v| &rows[v * 2 * n..(v + 1) * 2 * n]);
-    let [a, b, c] = weights;
-    for k in 0..n {
-        let dj = a * ra[k] + b * rb[k] + c * rc[k];
-        let di = a * ra[n + k] + b * rb[n + k] + c * rc[n + k];
-        jrow[k] = g[0] * dj + g[1] * di;
-    }
-}
-
 /// Merges pixel boxes (x0, y0, x1, y1, inclusive) until no two overlap or touch, so that
 /// no pixel is counted twice. A handful of boxes: quadratic is fine.
 fn merge_touching_boxes(boxes: &mut Vec<[usize; 4]>) {
@@ -814,12 +774,17 @@ fn sharpen(image: &GradientImage) -> GradientImage {
 /// The photometric columns of a row: ∂r/∂g = −T and ∂r/∂b = −1, or 0 when the gain and
 /// offset are not estimated.
 #[inline]
-fn set_photometric_columns(jrow: &mut [f32], n: usize, template: f32, photometric: bool) {
-    let (dg, db) = if photometric {
-        (-template, -1.0)
+fn photometric_columns(template: f32, photometric: bool) -> [f32; 2] {
+    if photometric {
+        [-template, -1.0]
     } else {
-        (0.0, 0.0)
-    };
+        [0.0, 0.0]
+    }
+}
+
+#[inline]
+fn set_photometric_columns(jrow: &mut [f32], n: usize, template: f32, photometric: bool) {
+    let [dg, db] = photometric_columns(template, photometric);
     jrow[n] = dg;
     jrow[n + 1] = db;
 }
@@ -911,57 +876,6 @@ impl MotionEstimator for DenseEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A deterministic stream of values in [-1, 1).
-    fn values(seed: u64) -> impl FnMut() -> f32 {
-        let mut state = seed;
-        move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        }
-    }
-
-    #[test]
-    fn batched_normal_equations_equal_the_row_by_row_sums() {
-        let size = 15;
-        for rows in [1, 7, 63, 64, 65, 200] {
-            let mut next = values(rows as u64);
-            let mut normal = NormalEquations::default();
-            normal.reset(size);
-            let mut hessian = vec![0f64; size * size];
-            let mut gradient = vec![0f64; size];
-            for _ in 0..rows {
-                let row: Vec<f32> = (0..size).map(|_| next()).collect();
-                let (residual, weight) = (next() * 10.0, next().abs());
-                normal.add(&row, residual, weight);
-                for p in 0..size {
-                    let wp = (weight * row[p]) as f64;
-                    gradient[p] += wp * residual as f64;
-                    for q in 0..size {
-                        hessian[p * size + q] += wp * row[q] as f64;
-                    }
-                }
-            }
-            normal.flush();
-            assert_eq!(normal.used, rows);
-            for p in 0..size {
-                assert!(
-                    (normal.gradient[p] as f64 - gradient[p]).abs()
-                        < 1e-3 * (1.0 + gradient[p].abs())
-                );
-                for q in p..size {
-                    let expected = hessian[p * size + q];
-                    let got = normal.hessian_at(p, q) as f64;
-                    assert!(
-                        (got - expected).abs() < 1e-4 * (1.0 + expected.abs()),
-                        "rows {rows} ({p},{q}): {got} vs {expected}"
-                    );
-                }
-            }
-        }
-    }
 
     #[test]
     fn merged_boxes_are_disjoint_and_cover_their_inputs() {

@@ -8,10 +8,9 @@ pub struct GradientImage {
     pub width: usize,
     pub height: usize,
     pub value: Vec<f32>,
-    /// ∂I/∂j (columns).
-    pub gx: Vec<f32>,
-    /// ∂I/∂i (rows).
-    pub gy: Vec<f32>,
+    /// Per pixel (I, ∂I/∂j, ∂I/∂i, 0): one load per bilinear tap for all three (the
+    /// look-ups are a fifth of the analysis). Empty for an image without gradients.
+    texels: Vec<[f32; 4]>,
 }
 
 /// What one bilinear look-up of an image and its gradients returns.
@@ -28,15 +27,15 @@ impl GradientImage {
         GradientImage::from_values(plane.width, plane.height, value)
     }
 
-    /// The image without its gradients (zero): for levels whose gradients are never
-    /// looked up, as the render-and-compare finest level of the current frame.
+    /// The image without its gradients (they read as zero): for levels whose gradients
+    /// are never looked up, as the render-and-compare finest level of the current frame.
+    /// No zero planes are allocated: that was 5 % of a QCIF analysis.
     pub fn without_gradients(width: usize, height: usize, value: Vec<f32>) -> GradientImage {
         GradientImage {
             width,
             height,
             value,
-            gx: vec![0.0; width * height],
-            gy: vec![0.0; width * height],
+            texels: Vec::new(),
         }
     }
 
@@ -44,9 +43,8 @@ impl GradientImage {
         let mut img = GradientImage {
             width,
             height,
+            texels: value.iter().map(|&v| [v, 0.0, 0.0, 0.0]).collect(),
             value,
-            gx: vec![0.0; width * height],
-            gy: vec![0.0; width * height],
         };
         img.compute_sobel();
         img
@@ -60,11 +58,37 @@ impl GradientImage {
             return;
         }
         let v = &self.value;
+        if w >= 3 && h >= 3 {
+            // The interior without the border clamps (6 % of a QCIF analysis): each
+            // output row reads three whole input rows.
+            for y in 1..h - 1 {
+                let (above, row, below) = (
+                    &v[(y - 1) * w..y * w],
+                    &v[y * w..(y + 1) * w],
+                    &v[(y + 1) * w..(y + 2) * w],
+                );
+                let out = &mut self.texels[y * w + 1..(y + 1) * w - 1];
+                for (x, texel) in out.iter_mut().enumerate() {
+                    // x is the output column minus 1: taps x, x + 1, x + 2.
+                    let sx = (above[x + 2] - above[x])
+                        + 2.0 * (row[x + 2] - row[x])
+                        + (below[x + 2] - below[x]);
+                    let sy = (below[x] - above[x])
+                        + 2.0 * (below[x + 1] - above[x + 1])
+                        + (below[x + 2] - above[x + 2]);
+                    texel[1] = sx / 8.0;
+                    texel[2] = sy / 8.0;
+                }
+            }
+        }
+        // The border: replicated taps.
         for y in 0..h {
+            let interior_row = w >= 3 && h >= 3 && y >= 1 && y + 1 < h;
             let ym = y.saturating_sub(1) * w;
             let y0 = y * w;
             let yp = (y + 1).min(h - 1) * w;
-            for x in 0..w {
+            let step = if interior_row { w - 1 } else { 1 };
+            for x in (0..w).step_by(step) {
                 let xm = x.saturating_sub(1);
                 let xp = (x + 1).min(w - 1);
                 let gx = (v[ym + xp] - v[ym + xm])
@@ -73,8 +97,8 @@ impl GradientImage {
                 let gy = (v[yp + xm] - v[ym + xm])
                     + 2.0 * (v[yp + x] - v[ym + x])
                     + (v[yp + xp] - v[ym + xp]);
-                self.gx[y0 + x] = gx / 8.0;
-                self.gy[y0 + x] = gy / 8.0;
+                self.texels[y0 + x][1] = gx / 8.0;
+                self.texels[y0 + x][2] = gy / 8.0;
             }
         }
     }
@@ -141,10 +165,25 @@ impl GradientImage {
     #[inline]
     pub fn sample(&self, x: f32, y: f32) -> Sample {
         let (i, w) = self.bilinear(x, y);
+        if self.texels.is_empty() {
+            return Sample {
+                value: self.interpolate(&self.value, i, w),
+                gx: 0.0,
+                gy: 0.0,
+            };
+        }
+        let j = i + self.width;
+        let (a, b, c, d) = (
+            self.texels[i],
+            self.texels[i + 1],
+            self.texels[j],
+            self.texels[j + 1],
+        );
+        let mix = |k: usize| w[0] * a[k] + w[1] * b[k] + w[2] * c[k] + w[3] * d[k];
         Sample {
-            value: self.interpolate(&self.value, i, w),
-            gx: self.interpolate(&self.gx, i, w),
-            gy: self.interpolate(&self.gy, i, w),
+            value: mix(0),
+            gx: mix(1),
+            gy: mix(2),
         }
     }
 
@@ -258,6 +297,33 @@ impl Pyramid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sobel_interior_and_border_equal_the_replicated_operator() {
+        for (w, h) in [(2, 2), (2, 5), (3, 3), (17, 11)] {
+            let values: Vec<f32> = (0..w * h).map(|i| ((i * 53 + 7) % 97) as f32).collect();
+            let image = GradientImage::from_values(w, h, values.clone());
+            let at = |x: isize, y: isize| {
+                let x = x.clamp(0, w as isize - 1) as usize;
+                let y = y.clamp(0, h as isize - 1) as usize;
+                values[y * w + x]
+            };
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let gx = (at(x + 1, y - 1) - at(x - 1, y - 1))
+                        + 2.0 * (at(x + 1, y) - at(x - 1, y))
+                        + (at(x + 1, y + 1) - at(x - 1, y + 1));
+                    let gy = (at(x - 1, y + 1) - at(x - 1, y - 1))
+                        + 2.0 * (at(x, y + 1) - at(x, y - 1))
+                        + (at(x + 1, y + 1) - at(x + 1, y - 1));
+                    let s = image.sample(x as f32, y as f32);
+                    assert_eq!(s.value, at(x, y), "{w}x{h} value at ({x}, {y})");
+                    assert_eq!(s.gx, gx / 8.0, "{w}x{h} gx at ({x}, {y})");
+                    assert_eq!(s.gy, gy / 8.0, "{w}x{h} gy at ({x}, {y})");
+                }
+            }
+        }
+    }
 
     #[test]
     fn catmull_rom_reproduces_a_linear_ramp_and_replicates_borders() {

@@ -14,6 +14,7 @@
 mod dense;
 mod image;
 mod jacobian;
+mod normal;
 mod paper;
 
 pub use dense::{DenseEstimator, DenseOptions};

@@ -1,0 +1,450 @@
+//! The Gauss-Newton normal equations JᵀWJ·δ = −JᵀWr of the dense estimator (the
+//! paper's eq. (22)/(34), every face pixel a row), accumulated two ways.
+//!
+//! A row's geometric part is the image gradient dotted with the motion of its point,
+//! and its point moves with the three corners of one mesh triangle:
+//!
+//! ```text
+//! J = Σ_c e_cᵀ R_c        e_c = w_c·∇I (2), R_c = ∂(corner c)/∂p (2 × n)
+//! ```
+//!
+//! so JᵀWJ = Σ_{v,v'} R_vᵀ B_{vv'} R_v' with B the 2 × 2 sums of w·e_v·e_v'ᵀ over the
+//! rows that touch both vertices (a vertex with itself, or a mesh edge).
+//! [`MeshNormalEquations`] accumulates those blocks, about 45 multiply-adds a row
+//! instead of the 78 of the row and the 120 of its outer product, and assembles the
+//! n × n system once per iteration from the vertex Jacobians. Rows that mix more
+//! vertices than one triangle (the anti-aliased eye boxes) go to [`NormalEquations`].
+
+/// Accumulated Gauss-Newton normal equations: JᵀWJ (upper triangle) and JᵀWr.
+///
+/// Rows are gathered in batches of [`Self::BATCH`], stored by parameter, and each batch is
+/// added as dot products over its rows in 8 independent lanes: that vectorises, where a
+/// rank-1 update per row did not (it was a quarter of the analysis time).
+#[derive(Debug, Clone, Default)]
+pub(super) struct NormalEquations {
+    size: usize,
+    hessian: Vec<f32>,
+    pub(super) gradient: Vec<f32>,
+    /// Per parameter p, the batch's w·J[p] (`BATCH / 8` lanes of 8).
+    weighted: Vec<[f32; 8]>,
+    /// Per parameter q, the batch's J[q].
+    plain: Vec<[f32; 8]>,
+    residual: Vec<[f32; 8]>,
+    filled: usize,
+    pub(super) used: usize,
+    /// The per-vertex products of [`Self::absorb`].
+    scratch: Vec<f32>,
+}
+
+impl NormalEquations {
+    const BATCH: usize = 64;
+    const CHUNKS: usize = Self::BATCH / 8;
+
+    pub(super) fn reset(&mut self, size: usize) {
+        self.size = size;
+        self.hessian.clear();
+        self.hessian.resize(size * size, 0.0);
+        self.gradient.clear();
+        self.gradient.resize(size, 0.0);
+        for buffer in [&mut self.weighted, &mut self.plain] {
+            buffer.clear();
+            buffer.resize(size * Self::CHUNKS, [0.0; 8]);
+        }
+        self.residual.clear();
+        self.residual.resize(Self::CHUNKS, [0.0; 8]);
+        self.filled = 0;
+        self.used = 0;
+    }
+
+    #[inline]
+    pub(super) fn add(&mut self, row: &[f32], residual: f32, weight: f32) {
+        let (chunk, lane) = (self.filled / 8, self.filled % 8);
+        for (p, &value) in row[..self.size].iter().enumerate() {
+            self.weighted[p * Self::CHUNKS + chunk][lane] = weight * value;
+            self.plain[p * Self::CHUNKS + chunk][lane] = value;
+        }
+        self.residual[chunk][lane] = residual;
+        self.filled += 1;
+        self.used += 1;
+        if self.filled == Self::BATCH {
+            self.flush();
+        }
+    }
+
+    /// Adds the gathered rows; an incomplete batch is padded with zero rows.
+    pub(super) fn flush(&mut self) {
+        if self.filled == 0 {
+            return;
+        }
+        for i in self.filled..Self::BATCH {
+            let (chunk, lane) = (i / 8, i % 8);
+            for p in 0..self.size {
+                self.weighted[p * Self::CHUNKS + chunk][lane] = 0.0;
+            }
+        }
+        let n = self.size;
+        for p in 0..n {
+            let a = &self.weighted[p * Self::CHUNKS..(p + 1) * Self::CHUNKS];
+            self.gradient[p] += lane_dot(a, &self.residual);
+            for q in p..n {
+                let b = &self.plain[q * Self::CHUNKS..(q + 1) * Self::CHUNKS];
+                self.hessian[p * n + q] += lane_dot(a, b);
+            }
+        }
+        self.filled = 0;
+    }
+
+    /// JᵀWJ[p][q] for p ≤ q (after [`Self::flush`]).
+    #[inline]
+    pub(super) fn hessian_at(&self, p: usize, q: usize) -> f32 {
+        self.hessian[p * self.size + q]
+    }
+}
+
+/// Σ a·b over 8-lane chunks, summed per lane first (so it vectorises).
+#[inline]
+fn lane_dot(a: &[[f32; 8]], b: &[[f32; 8]]) -> f32 {
+    let mut acc = [0f32; 8];
+    for (ca, cb) in a.iter().zip(b) {
+        for lane in 0..8 {
+            acc[lane] += ca[lane] * cb[lane];
+        }
+    }
+    acc.iter().sum()
+}
+
+impl NormalEquations {
+    /// Adds a mesh accumulation, assembled with the vertex Jacobians `rows` (per
+    /// vertex the ∂j row then the ∂i row over the n geometric parameters), into this
+    /// system of n + 2 parameters (geometry, then gain and offset).
+    pub(super) fn absorb(&mut self, mesh: &MeshNormalEquations, rows: &[f32]) {
+        let n = mesh.n;
+        let np = self.size;
+        debug_assert_eq!(np, n + 2);
+        let vertices = mesh.vertex_touched.len().min(rows.len() / (2 * n).max(1));
+        let row = |v: usize| {
+            let r = &rows[v * 2 * n..(v + 1) * 2 * n];
+            r.split_at(n)
+        };
+        // C_v = Σ_v' B_vv'·R_v' (2 × n per vertex), then JᵀWJ = Σ_v R_vᵀ·C_v.
+        let mut combined = std::mem::take(&mut self.scratch);
+        combined.clear();
+        combined.resize(vertices * 2 * n, 0.0);
+        for v in 0..vertices {
+            if !mesh.vertex_touched[v] {
+                continue;
+            }
+            let [xx, xy, yy] = mesh.vertex_blocks[v];
+            let (rj, ri) = row(v);
+            let (cj, ci) = combined[v * 2 * n..(v + 1) * 2 * n].split_at_mut(n);
+            for k in 0..n {
+                cj[k] += xx * rj[k] + xy * ri[k];
+                ci[k] += xy * rj[k] + yy * ri[k];
+            }
+        }
+        for (e, &[lo, hi]) in mesh.edges.iter().enumerate() {
+            if !mesh.edge_touched[e] {
+                continue;
+            }
+            let (lo, hi) = (lo as usize, hi as usize);
+            if lo >= vertices || hi >= vertices {
+                continue;
+            }
+            let [xx, xy, yx, yy] = mesh.edge_blocks[e];
+            let ((lj, li), (hj, hi_row)) = (row(lo), row(hi));
+            {
+                let (cj, ci) = combined[lo * 2 * n..(lo + 1) * 2 * n].split_at_mut(n);
+                for k in 0..n {
+                    cj[k] += xx * hj[k] + xy * hi_row[k];
+                    ci[k] += yx * hj[k] + yy * hi_row[k];
+                }
+            }
+            let (cj, ci) = combined[hi * 2 * n..(hi + 1) * 2 * n].split_at_mut(n);
+            for k in 0..n {
+                cj[k] += xx * lj[k] + yx * li[k];
+                ci[k] += xy * lj[k] + yy * li[k];
+            }
+        }
+        for v in 0..vertices {
+            if !mesh.vertex_touched[v] {
+                continue;
+            }
+            let (rj, ri) = row(v);
+            let (cj, ci) = combined[v * 2 * n..(v + 1) * 2 * n].split_at(n);
+            for p in 0..n {
+                let (a, b) = (rj[p], ri[p]);
+                if a == 0.0 && b == 0.0 {
+                    continue;
+                }
+                let hessian_row = &mut self.hessian[p * np..p * np + n];
+                for q in p..n {
+                    hessian_row[q] += a * cj[q] + b * ci[q];
+                }
+            }
+            let [xg, xb, yg, yb] = mesh.vertex_photometric[v];
+            let [gx, gy] = mesh.vertex_gradient[v];
+            for p in 0..n {
+                self.hessian[p * np + n] += rj[p] * xg + ri[p] * yg;
+                self.hessian[p * np + n + 1] += rj[p] * xb + ri[p] * yb;
+                self.gradient[p] += rj[p] * gx + ri[p] * gy;
+            }
+        }
+        let [gg, gb, bb] = mesh.photometric;
+        self.hessian[n * np + n] += gg;
+        self.hessian[n * np + n + 1] += gb;
+        self.hessian[(n + 1) * np + n + 1] += bb;
+        self.gradient[n] += mesh.photometric_gradient[0];
+        self.gradient[n + 1] += mesh.photometric_gradient[1];
+        self.used += mesh.used;
+        self.scratch = combined;
+    }
+}
+
+/// The normal equations of rows that each move with one mesh triangle, kept as 2 × 2
+/// blocks per vertex and per mesh edge (see the module's text).
+#[derive(Debug, Clone, Default)]
+pub(super) struct MeshNormalEquations {
+    n: usize,
+    /// The mesh's edges, lower vertex first.
+    edges: Vec<[u32; 2]>,
+    /// Per face, for its corner pairs (0,1), (0,2), (1,2): the edge, and whether the
+    /// pair's first corner is the edge's higher vertex.
+    face_edges: Vec<[(u32, bool); 3]>,
+    /// Per vertex Σ w·e·eᵀ: (xx, xy, yy).
+    vertex_blocks: Vec<[f32; 3]>,
+    /// Per edge Σ w·e_lo·e_hiᵀ: (xx, xy, yx, yy).
+    edge_blocks: Vec<[f32; 4]>,
+    /// Per vertex Σ w·e ⊗ (∂r/∂gain, ∂r/∂offset): (x·g, x·b, y·g, y·b).
+    vertex_photometric: Vec<[f32; 4]>,
+    /// Per vertex Σ w·r·e.
+    vertex_gradient: Vec<[f32; 2]>,
+    /// Σ w·(g², g·b, b²) of the photometric columns, and Σ w·r·(g, b).
+    photometric: [f32; 3],
+    photometric_gradient: [f32; 2],
+    vertex_touched: Vec<bool>,
+    edge_touched: Vec<bool>,
+    used: usize,
+}
+
+impl MeshNormalEquations {
+    pub(super) fn new(faces: &[[u16; 3]], vertex_count: usize) -> MeshNormalEquations {
+        let mut index = std::collections::HashMap::new();
+        let mut edges = Vec::new();
+        let mut edge_of = |a: u16, b: u16| {
+            let key = (a.min(b) as u32, a.max(b) as u32);
+            let e = *index.entry(key).or_insert_with(|| {
+                edges.push([key.0, key.1]);
+                edges.len() as u32 - 1
+            });
+            (e, a > b)
+        };
+        let face_edges = faces
+            .iter()
+            .map(|&[a, b, c]| [edge_of(a, b), edge_of(a, c), edge_of(b, c)])
+            .collect();
+        let vertex_count = faces
+            .iter()
+            .flatten()
+            .map(|&v| v as usize + 1)
+            .max()
+            .unwrap_or(0)
+            .max(vertex_count);
+        let edge_count = edges.len();
+        MeshNormalEquations {
+            n: 0,
+            edges,
+            face_edges,
+            vertex_blocks: vec![[0.0; 3]; vertex_count],
+            edge_blocks: vec![[0.0; 4]; edge_count],
+            vertex_photometric: vec![[0.0; 4]; vertex_count],
+            vertex_gradient: vec![[0.0; 2]; vertex_count],
+            photometric: [0.0; 3],
+            photometric_gradient: [0.0; 2],
+            vertex_touched: vec![false; vertex_count],
+            edge_touched: vec![false; edge_count],
+            used: 0,
+        }
+    }
+
+    pub(super) fn reset(&mut self, n: usize) {
+        self.n = n;
+        self.vertex_blocks.fill([0.0; 3]);
+        self.edge_blocks.fill([0.0; 4]);
+        self.vertex_photometric.fill([0.0; 4]);
+        self.vertex_gradient.fill([0.0; 2]);
+        self.photometric = [0.0; 3];
+        self.photometric_gradient = [0.0; 2];
+        self.vertex_touched.fill(false);
+        self.edge_touched.fill(false);
+        self.used = 0;
+    }
+
+    /// One row: a point at barycentric `weights` of face `face` (corners `corners`),
+    /// image gradient `gradient` there, photometric columns `photometric`, residual and
+    /// robust weight.
+    #[inline]
+    #[allow(clippy::too_many_arguments)] // one row's parts, named
+    pub(super) fn add(
+        &mut self,
+        face: usize,
+        corners: [usize; 3],
+        weights: [f32; 3],
+        gradient: [f32; 2],
+        photometric: [f32; 2],
+        residual: f32,
+        weight: f32,
+    ) {
+        let e = weights.map(|w| [w * gradient[0], w * gradient[1]]);
+        let wr = weight * residual;
+        let [pg, pb] = photometric;
+        for (c, &v) in corners.iter().enumerate() {
+            let [x, y] = e[c];
+            let (wx, wy) = (weight * x, weight * y);
+            let block = &mut self.vertex_blocks[v];
+            block[0] += wx * x;
+            block[1] += wx * y;
+            block[2] += wy * y;
+            let photo = &mut self.vertex_photometric[v];
+            photo[0] += wx * pg;
+            photo[1] += wx * pb;
+            photo[2] += wy * pg;
+            photo[3] += wy * pb;
+            let gradient = &mut self.vertex_gradient[v];
+            gradient[0] += wr * x;
+            gradient[1] += wr * y;
+            self.vertex_touched[v] = true;
+        }
+        for (pair, &(edge, swapped)) in [(0, 1), (0, 2), (1, 2)].iter().zip(&self.face_edges[face])
+        {
+            let (first, second) = if swapped {
+                (e[pair.1], e[pair.0])
+            } else {
+                (e[pair.0], e[pair.1])
+            };
+            let (wx, wy) = (weight * first[0], weight * first[1]);
+            let block = &mut self.edge_blocks[edge as usize];
+            block[0] += wx * second[0];
+            block[1] += wx * second[1];
+            block[2] += wy * second[0];
+            block[3] += wy * second[1];
+            self.edge_touched[edge as usize] = true;
+        }
+        self.photometric[0] += weight * pg * pg;
+        self.photometric[1] += weight * pg * pb;
+        self.photometric[2] += weight * pb * pb;
+        self.photometric_gradient[0] += wr * pg;
+        self.photometric_gradient[1] += wr * pb;
+        self.used += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic stream of values in [-1, 1).
+    fn values(seed: u64) -> impl FnMut() -> f32 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        }
+    }
+
+    #[test]
+    fn batched_normal_equations_equal_the_row_by_row_sums() {
+        let size = 15;
+        for rows in [1, 7, 63, 64, 65, 200] {
+            let mut next = values(rows as u64);
+            let mut normal = NormalEquations::default();
+            normal.reset(size);
+            let mut hessian = vec![0f64; size * size];
+            let mut gradient = vec![0f64; size];
+            for _ in 0..rows {
+                let row: Vec<f32> = (0..size).map(|_| next()).collect();
+                let (residual, weight) = (next() * 10.0, next().abs());
+                normal.add(&row, residual, weight);
+                for p in 0..size {
+                    let wp = (weight * row[p]) as f64;
+                    gradient[p] += wp * residual as f64;
+                    for q in 0..size {
+                        hessian[p * size + q] += wp * row[q] as f64;
+                    }
+                }
+            }
+            normal.flush();
+            assert_eq!(normal.used, rows);
+            for p in 0..size {
+                assert!(
+                    (normal.gradient[p] as f64 - gradient[p]).abs()
+                        < 1e-3 * (1.0 + gradient[p].abs())
+                );
+                for q in p..size {
+                    let expected = hessian[p * size + q];
+                    let got = normal.hessian_at(p, q) as f64;
+                    assert!(
+                        (got - expected).abs() < 1e-4 * (1.0 + expected.abs()),
+                        "rows {rows} ({p},{q}): {got} vs {expected}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The mesh accumulation gives the same system as the same rows added one by one.
+    #[test]
+    fn mesh_blocks_assemble_to_the_row_by_row_system() {
+        // Two triangles sharing the edge (1, 2), and one apart; 6 vertices.
+        let faces: Vec<[u16; 3]> = vec![[0, 1, 2], [2, 1, 3], [5, 4, 3]];
+        let n = 9;
+        let mut next = values(7);
+        let rows: Vec<f32> = (0..6 * 2 * n).map(|_| next()).collect();
+        let mut mesh = MeshNormalEquations::new(&faces, 6);
+        mesh.reset(n);
+        let mut plain = NormalEquations::default();
+        plain.reset(n + 2);
+        let mut jrow = vec![0f32; n + 2];
+        for i in 0..300 {
+            let t = i % faces.len();
+            let corners = faces[t].map(|v| v as usize);
+            let (b, c) = (next().abs() * 0.5, next().abs() * 0.5);
+            let weights = [1.0 - b - c, b, c];
+            let gradient = [next() * 20.0, next() * 20.0];
+            let photometric = [next() * 100.0, -1.0];
+            let (residual, weight) = (next() * 10.0, next().abs());
+            mesh.add(t, corners, weights, gradient, photometric, residual, weight);
+            for k in 0..n {
+                jrow[k] = (0..3)
+                    .map(|c| {
+                        let r = &rows[corners[c] * 2 * n..(corners[c] + 1) * 2 * n];
+                        weights[c] * (gradient[0] * r[k] + gradient[1] * r[n + k])
+                    })
+                    .sum();
+            }
+            jrow[n] = photometric[0];
+            jrow[n + 1] = photometric[1];
+            plain.add(&jrow, residual, weight);
+        }
+        plain.flush();
+        let mut assembled = NormalEquations::default();
+        assembled.reset(n + 2);
+        assembled.absorb(&mesh, &rows);
+        assert_eq!(assembled.used, plain.used);
+        for p in 0..n + 2 {
+            let (a, b) = (assembled.gradient[p], plain.gradient[p]);
+            assert!(
+                (a - b).abs() < 1e-3 * (1.0 + b.abs()),
+                "gradient {p}: {a} vs {b}"
+            );
+            for q in p..n + 2 {
+                let (a, b) = (assembled.hessian_at(p, q), plain.hessian_at(p, q));
+                assert!(
+                    (a - b).abs() < 1e-3 * (1.0 + b.abs()),
+                    "({p},{q}): {a} vs {b}"
+                );
+            }
+        }
+    }
+}
