@@ -42,37 +42,49 @@ impl Plane {
     /// Bilinear sample at (x, y) in pixel-centre coordinates, clamped at the borders.
     #[inline(always)]
     pub fn sample(&self, x: f32, y: f32) -> f32 {
+        let taps = self.taps(x, y);
+        self.mix(&taps)
+    }
+
+    /// [`Self::sample`] of this plane and `other` (the same size: the two chroma
+    /// planes) at one point, the weights found once.
+    #[inline(always)]
+    pub fn sample_pair(&self, other: &Plane, x: f32, y: f32) -> (f32, f32) {
+        let taps = self.taps(x, y);
+        if other.width != self.width || other.height != self.height {
+            return (self.mix(&taps), other.sample(x, y));
+        }
+        (self.mix(&taps), other.mix(&taps))
+    }
+
+    /// The clamped 2×2 neighbourhood of (x, y): the indices of its top and bottom
+    /// rows' first and second tap, and the fractions (fx, fy).
+    #[inline(always)]
+    fn taps(&self, x: f32, y: f32) -> BilinearTaps {
         let max_x = (self.width - 1) as f32;
         let max_y = (self.height - 1) as f32;
         let x = x.clamp(0.0, max_x);
         let y = y.clamp(0.0, max_y);
-        let x0 = x as usize;
-        let y0 = y as usize;
-        let fx = x - x0 as f32;
-        let fy = y - y0 as f32;
-        let w = self.width;
-        // Inside: the 2×2 taps from one slice, one bounds check (the decoder's
-        // per-pixel cost). The same arithmetic as the clamped path below.
-        if x0 + 1 < w && y0 + 1 < self.height {
-            if let Some(taps) = self.data.get(y0 * w + x0..y0 * w + x0 + w + 2) {
-                let (a, b, c, d) = (
-                    taps[0] as f32,
-                    taps[1] as f32,
-                    taps[w] as f32,
-                    taps[w + 1] as f32,
-                );
-                let top = a + (b - a) * fx;
-                let bottom = c + (d - c) * fx;
-                return top + (bottom - top) * fy;
-            }
-        }
+        let x0 = truncate_coordinate(x);
+        let y0 = truncate_coordinate(y);
         let x1 = (x0 + 1).min(self.width - 1);
         let y1 = (y0 + 1).min(self.height - 1);
-        let row0 = &self.data[y0 * self.width..];
-        let row1 = &self.data[y1 * self.width..];
-        let top = row0[x0] as f32 + (row0[x1] as f32 - row0[x0] as f32) * fx;
-        let bottom = row1[x0] as f32 + (row1[x1] as f32 - row1[x0] as f32) * fx;
-        top + (bottom - top) * fy
+        BilinearTaps {
+            top: [y0 * self.width + x0, y0 * self.width + x1],
+            bottom: [y1 * self.width + x0, y1 * self.width + x1],
+            fx: x - x0 as f32,
+            fy: y - y0 as f32,
+        }
+    }
+
+    #[inline(always)]
+    fn mix(&self, taps: &BilinearTaps) -> f32 {
+        let at = |i: usize| self.data.get(i).copied().unwrap_or(0) as f32;
+        let (a, b) = (at(taps.top[0]), at(taps.top[1]));
+        let (c, d) = (at(taps.bottom[0]), at(taps.bottom[1]));
+        let top = a + (b - a) * taps.fx;
+        let bottom = c + (d - c) * taps.fx;
+        top + (bottom - top) * taps.fy
     }
 
     /// Box-filter downscale by an integer factor (the supersampled renderer's last step).
@@ -195,6 +207,23 @@ pub fn chroma_size(width: usize, height: usize) -> (usize, usize) {
     (width.div_ceil(2), height.div_ceil(2))
 }
 
+/// The integer part of a coordinate (negative ones give 0, like `as usize`), through
+/// i32: one conversion on baseline x86-64, where `as usize` takes a dozen instructions
+/// for its unsigned saturation (a fifth of a Catmull-Rom look-up). NaN gives 0.
+#[inline(always)]
+pub fn truncate_coordinate(v: f32) -> usize {
+    (v as i32).max(0) as usize
+}
+
+/// Where a bilinear look-up reads (see [`Plane::taps`]).
+#[derive(Debug, Clone, Copy)]
+struct BilinearTaps {
+    top: [usize; 2],
+    bottom: [usize; 2],
+    fx: f32,
+    fy: f32,
+}
+
 #[cfg(test)]
 mod tests {
     use super::Plane;
@@ -219,6 +248,8 @@ mod tests {
         let (w, h) = (13, 9);
         let data = (0..w * h).map(|i| ((i * 37 + 11) % 251) as u8).collect();
         let plane = Plane::from_data(w, h, data).unwrap();
+        let other_data = (0..w * h).map(|i| ((i * 91 + 3) % 253) as u8).collect();
+        let other = Plane::from_data(w, h, other_data).unwrap();
         let mut y = -2.0f32;
         while y < h as f32 + 2.0 {
             let mut x = -2.0f32;
@@ -228,6 +259,9 @@ mod tests {
                     clamped_sample(&plane, x, y).to_bits(),
                     "({x}, {y})"
                 );
+                let (first, second) = plane.sample_pair(&other, x, y);
+                assert_eq!(first.to_bits(), plane.sample(x, y).to_bits());
+                assert_eq!(second.to_bits(), other.sample(x, y).to_bits());
                 x += 0.23;
             }
             y += 0.31;

@@ -17,6 +17,7 @@
 
 use crate::camera::ImagePoint;
 use crate::error::{CandideError, Result};
+use crate::frame::truncate_coordinate;
 use crate::frame::{ChromaSiting, Frame, Plane};
 use crate::model::Model;
 use glam::DVec2;
@@ -389,7 +390,7 @@ pub fn scan_spans(
     let cy = (b.0 - a.0) * inv;
     let c0 = -(cx * a.0 + cy * a.1);
     const EPS: f32 = 1e-5;
-    for y in (min_y as usize)..=(max_y as usize) {
+    for y in truncate_coordinate(min_y)..=truncate_coordinate(max_y) {
         let yf = y as f32;
         let beta_row = by * yf + b0;
         let gamma_row = cy * yf + c0;
@@ -419,8 +420,8 @@ pub fn scan_spans(
         }
         visit(Span {
             y,
-            first: lo as usize,
-            last: hi as usize,
+            first: truncate_coordinate(lo),
+            last: truncate_coordinate(hi),
             beta_x: bx,
             beta_row,
             gamma_x: cx,
@@ -562,9 +563,12 @@ fn raster(
                 Fill::Texture(src, src2) => {
                     let u = a.sx + beta * dub + gamma * duc;
                     let v = a.sy + beta * dvb + gamma * dvc;
-                    out_row[k] = (src.sample(u, v) + 0.5) as u8;
                     if let (Some(o2), Some(s2)) = (out2_row.as_deref_mut(), src2) {
-                        o2[k] = (s2.sample(u, v) + 0.5) as u8;
+                        let (first, second) = src.sample_pair(s2, u, v);
+                        out_row[k] = (first + 0.5) as u8;
+                        o2[k] = (second + 0.5) as u8;
+                    } else {
+                        out_row[k] = (src.sample(u, v) + 0.5) as u8;
                     }
                 }
                 Fill::Flat(v1, v2) => {

@@ -53,6 +53,12 @@ pub struct DenseOptions {
     pub max_samples: usize,
     /// At most this many samples on each coarser level (a regular subset).
     pub max_coarse_samples: usize,
+    /// A coarse level stops once a step moves the face by less than this RMS (pixels of
+    /// the finest level).
+    pub coarse_stop_motion: f64,
+    /// The finest level stops below this RMS motion per step (pixels): half the
+    /// quantiser's finest step at QCIF (0.02 pel), a precision the stream cannot carry.
+    pub fine_stop_motion: f64,
     /// Huber threshold in robust standard deviations.
     pub huber_k: f32,
     /// Prior weight pulling AUs towards 0 (per unit² and sample). Weak: the eyelids
@@ -91,13 +97,15 @@ impl Default for DenseOptions {
     fn default() -> Self {
         DenseOptions {
             levels: 0,
-            // Measured against 6 and 4: the same face PSNR on the shared sequences
-            // (±0.05 dB) and synthetic errors, 1.6 times faster; 2 fine iterations
-            // doubled the eyelid error.
-            iterations_coarse: 3,
+            // Fewer were measured: 3 coarse iterations cost up to 0.3 dB at 300 bit/s on
+            // the shared sequences; 3 fine ones kept their face PSNR but left the
+            // point-sampled synthetic eyelid at 0.035 mean error.
+            iterations_coarse: 6,
             iterations_fine: 4,
             max_samples: 3000,
             max_coarse_samples: 600,
+            coarse_stop_motion: 0.2,
+            fine_stop_motion: 0.01,
             huber_k: 1.345,
             unit_prior: 0.05,
             loss_residual: 30.0,
@@ -300,7 +308,7 @@ impl DenseEstimator {
     }
 
     /// One Gauss-Newton step at one level; returns the robust residual σ seen and the
-    /// step length.
+    /// step's RMS image motion of the vertices (pixels of the finest level).
     fn step(&mut self, level: usize, image: &GradientImage, sigma: f32) -> Option<(f32, f64)> {
         let n = self.basis.parameter_count();
         let np = n + 2;
@@ -385,8 +393,24 @@ impl DenseEstimator {
             self.offset = (self.offset + delta[n + 1]).clamp(-80.0, 80.0);
         }
         let new_sigma = robust_sigma(&mut self.residuals);
-        let step_size = delta[..n].iter().map(|d| d * d).sum::<f64>().sqrt();
-        Some((new_sigma, step_size))
+        let motion = self.step_motion(&delta[..n]) * (1u32 << level) as f64;
+        Some((new_sigma, motion))
+    }
+
+    /// RMS image motion of the vertices under a parameter step, in this level's pixels
+    /// (the Jacobians of the state before it).
+    fn step_motion(&self, delta: &[f64]) -> f64 {
+        let n = self.projection.parameter_count;
+        let mut sum = 0.0f64;
+        let mut count = 0usize;
+        for row in self.projection.rows.chunks_exact(2 * n) {
+            let (dj, di) = row.split_at(n);
+            let dx: f64 = dj.iter().zip(delta).map(|(&j, d)| j as f64 * d).sum();
+            let dy: f64 = di.iter().zip(delta).map(|(&j, d)| j as f64 * d).sum();
+            sum += dx * dx + dy * dy;
+            count += 1;
+        }
+        (sum / count.max(1) as f64).sqrt()
     }
 
     /// Per channel, its largest image motion (pixels per unit) over the vertices, into
@@ -840,11 +864,20 @@ impl MotionEstimator for DenseEstimator {
             } else {
                 self.options.iterations_coarse
             };
+            // A coarse level only brings the face within the finest level's reach: once
+            // its step moves the face by less than `coarse_stop_motion` pixels the finest
+            // level does the rest (measured: 6 coarse iterations at the cost of 3, the
+            // same face PSNR at 300-2000 bit/s).
+            let stop = if level == 0 {
+                self.options.fine_stop_motion
+            } else {
+                self.options.coarse_stop_motion
+            };
             for _ in 0..iterations {
                 match self.step(level, &pyramid.levels[level], sigma) {
-                    Some((s, step)) => {
+                    Some((s, motion)) => {
                         sigma = s;
-                        if step < 1e-4 {
+                        if motion < stop {
                             break;
                         }
                     }

@@ -1,5 +1,6 @@
 //! Luminance images for analysis: f32 planes with Sobel gradients, and pyramids.
 
+use candide::frame::truncate_coordinate;
 use candide::Plane;
 
 /// One f32 image with its Sobel gradients (per pixel, i.e. the Sobel sums / 8).
@@ -140,8 +141,8 @@ impl GradientImage {
     fn bilinear(&self, x: f32, y: f32) -> (usize, [f32; 4]) {
         let x = x.clamp(0.0, (self.width - 1) as f32);
         let y = y.clamp(0.0, (self.height - 1) as f32);
-        let x0 = (x as usize).min(self.width.saturating_sub(2));
-        let y0 = (y as usize).min(self.height.saturating_sub(2));
+        let x0 = truncate_coordinate(x).min(self.width.saturating_sub(2));
+        let y0 = truncate_coordinate(y).min(self.height.saturating_sub(2));
         let fx = x - x0 as f32;
         let fy = y - y0 as f32;
         (
@@ -199,7 +200,7 @@ impl GradientImage {
         // Clamped first, so truncation is the floor and every tap index stays in range.
         let x = x.clamp(0.0, (w - 1) as f32);
         let y = y.clamp(0.0, (h - 1) as f32);
-        let (xi, yi) = (x as usize, y as usize);
+        let (xi, yi) = (truncate_coordinate(x), truncate_coordinate(y));
         let kx = catmull_rom(x - xi as f32);
         let ky = catmull_rom(y - yi as f32);
         if xi >= 1 && yi >= 1 && xi + 2 < w && yi + 2 < h {

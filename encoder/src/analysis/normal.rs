@@ -121,7 +121,7 @@ impl NormalEquations {
         let n = mesh.n;
         let np = self.size;
         debug_assert_eq!(np, n + 2);
-        let vertices = mesh.vertex_touched.len().min(rows.len() / (2 * n).max(1));
+        let vertices = mesh.vertices.len().min(rows.len() / (2 * n).max(1));
         let row = |v: usize| {
             let r = &rows[v * 2 * n..(v + 1) * 2 * n];
             r.split_at(n)
@@ -131,10 +131,10 @@ impl NormalEquations {
         combined.clear();
         combined.resize(vertices * 2 * n, 0.0);
         for v in 0..vertices {
-            if !mesh.vertex_touched[v] {
+            if !mesh.vertices[v].touched {
                 continue;
             }
-            let [xx, xy, yy] = mesh.vertex_blocks[v];
+            let [xx, xy, yy] = mesh.vertices[v].block;
             let (rj, ri) = row(v);
             let (cj, ci) = combined[v * 2 * n..(v + 1) * 2 * n].split_at_mut(n);
             for k in 0..n {
@@ -142,15 +142,15 @@ impl NormalEquations {
                 ci[k] += xy * rj[k] + yy * ri[k];
             }
         }
-        for (e, &[lo, hi]) in mesh.edges.iter().enumerate() {
-            if !mesh.edge_touched[e] {
+        for (&[lo, hi], &block) in mesh.edges.iter().zip(&mesh.edge_blocks) {
+            if block == [0.0; 4] {
                 continue;
             }
             let (lo, hi) = (lo as usize, hi as usize);
             if lo >= vertices || hi >= vertices {
                 continue;
             }
-            let [xx, xy, yx, yy] = mesh.edge_blocks[e];
+            let [xx, xy, yx, yy] = block;
             let ((lj, li), (hj, hi_row)) = (row(lo), row(hi));
             {
                 let (cj, ci) = combined[lo * 2 * n..(lo + 1) * 2 * n].split_at_mut(n);
@@ -166,23 +166,21 @@ impl NormalEquations {
             }
         }
         for v in 0..vertices {
-            if !mesh.vertex_touched[v] {
+            let sums = &mesh.vertices[v];
+            if !sums.touched {
                 continue;
             }
             let (rj, ri) = row(v);
             let (cj, ci) = combined[v * 2 * n..(v + 1) * 2 * n].split_at(n);
             for p in 0..n {
                 let (a, b) = (rj[p], ri[p]);
-                if a == 0.0 && b == 0.0 {
-                    continue;
-                }
-                let hessian_row = &mut self.hessian[p * np..p * np + n];
-                for q in p..n {
-                    hessian_row[q] += a * cj[q] + b * ci[q];
+                let hessian_row = &mut self.hessian[p * np + p..p * np + n];
+                for ((h, &c_j), &c_i) in hessian_row.iter_mut().zip(&cj[p..]).zip(&ci[p..]) {
+                    *h += a * c_j + b * c_i;
                 }
             }
-            let [xg, xb, yg, yb] = mesh.vertex_photometric[v];
-            let [gx, gy] = mesh.vertex_gradient[v];
+            let [xg, xb, yg, yb] = sums.photometric;
+            let [gx, gy] = sums.gradient;
             for p in 0..n {
                 self.hessian[p * np + n] += rj[p] * xg + ri[p] * yg;
                 self.hessian[p * np + n + 1] += rj[p] * xb + ri[p] * yb;
@@ -210,20 +208,26 @@ pub(super) struct MeshNormalEquations {
     /// Per face, for its corner pairs (0,1), (0,2), (1,2): the edge, and whether the
     /// pair's first corner is the edge's higher vertex.
     face_edges: Vec<[(u32, bool); 3]>,
-    /// Per vertex Σ w·e·eᵀ: (xx, xy, yy).
-    vertex_blocks: Vec<[f32; 3]>,
-    /// Per edge Σ w·e_lo·e_hiᵀ: (xx, xy, yx, yy).
+    /// Per vertex its sums (one entry: a row touches three).
+    vertices: Vec<VertexSums>,
+    /// Per edge Σ w·e_lo·e_hiᵀ: (xx, xy, yx, yy); all zero for an edge no row touched.
     edge_blocks: Vec<[f32; 4]>,
-    /// Per vertex Σ w·e ⊗ (∂r/∂gain, ∂r/∂offset): (x·g, x·b, y·g, y·b).
-    vertex_photometric: Vec<[f32; 4]>,
-    /// Per vertex Σ w·r·e.
-    vertex_gradient: Vec<[f32; 2]>,
     /// Σ w·(g², g·b, b²) of the photometric columns, and Σ w·r·(g, b).
     photometric: [f32; 3],
     photometric_gradient: [f32; 2],
-    vertex_touched: Vec<bool>,
-    edge_touched: Vec<bool>,
     used: usize,
+}
+
+/// One vertex's sums over the rows that touch it.
+#[derive(Debug, Clone, Copy, Default)]
+struct VertexSums {
+    /// Σ w·e·eᵀ: (xx, xy, yy).
+    block: [f32; 3],
+    /// Σ w·e ⊗ (∂r/∂gain, ∂r/∂offset): (x·g, x·b, y·g, y·b).
+    photometric: [f32; 4],
+    /// Σ w·r·e.
+    gradient: [f32; 2],
+    touched: bool,
 }
 
 impl MeshNormalEquations {
@@ -254,28 +258,20 @@ impl MeshNormalEquations {
             n: 0,
             edges,
             face_edges,
-            vertex_blocks: vec![[0.0; 3]; vertex_count],
+            vertices: vec![VertexSums::default(); vertex_count],
             edge_blocks: vec![[0.0; 4]; edge_count],
-            vertex_photometric: vec![[0.0; 4]; vertex_count],
-            vertex_gradient: vec![[0.0; 2]; vertex_count],
             photometric: [0.0; 3],
             photometric_gradient: [0.0; 2],
-            vertex_touched: vec![false; vertex_count],
-            edge_touched: vec![false; edge_count],
             used: 0,
         }
     }
 
     pub(super) fn reset(&mut self, n: usize) {
         self.n = n;
-        self.vertex_blocks.fill([0.0; 3]);
+        self.vertices.fill(VertexSums::default());
         self.edge_blocks.fill([0.0; 4]);
-        self.vertex_photometric.fill([0.0; 4]);
-        self.vertex_gradient.fill([0.0; 2]);
         self.photometric = [0.0; 3];
         self.photometric_gradient = [0.0; 2];
-        self.vertex_touched.fill(false);
-        self.edge_touched.fill(false);
         self.used = 0;
     }
 
@@ -300,34 +296,36 @@ impl MeshNormalEquations {
         for (c, &v) in corners.iter().enumerate() {
             let [x, y] = e[c];
             let (wx, wy) = (weight * x, weight * y);
-            let block = &mut self.vertex_blocks[v];
-            block[0] += wx * x;
-            block[1] += wx * y;
-            block[2] += wy * y;
-            let photo = &mut self.vertex_photometric[v];
-            photo[0] += wx * pg;
-            photo[1] += wx * pb;
-            photo[2] += wy * pg;
-            photo[3] += wy * pb;
-            let gradient = &mut self.vertex_gradient[v];
-            gradient[0] += wr * x;
-            gradient[1] += wr * y;
-            self.vertex_touched[v] = true;
+            let Some(sums) = self.vertices.get_mut(v) else {
+                continue;
+            };
+            sums.block[0] += wx * x;
+            sums.block[1] += wx * y;
+            sums.block[2] += wy * y;
+            sums.photometric[0] += wx * pg;
+            sums.photometric[1] += wx * pb;
+            sums.photometric[2] += wy * pg;
+            sums.photometric[3] += wy * pb;
+            sums.gradient[0] += wr * x;
+            sums.gradient[1] += wr * y;
+            sums.touched = true;
         }
-        for (pair, &(edge, swapped)) in [(0, 1), (0, 2), (1, 2)].iter().zip(&self.face_edges[face])
-        {
+        let Some(&face_edges) = self.face_edges.get(face) else {
+            return;
+        };
+        for (pair, (edge, swapped)) in [(0, 1), (0, 2), (1, 2)].into_iter().zip(face_edges) {
             let (first, second) = if swapped {
                 (e[pair.1], e[pair.0])
             } else {
                 (e[pair.0], e[pair.1])
             };
             let (wx, wy) = (weight * first[0], weight * first[1]);
-            let block = &mut self.edge_blocks[edge as usize];
-            block[0] += wx * second[0];
-            block[1] += wx * second[1];
-            block[2] += wy * second[0];
-            block[3] += wy * second[1];
-            self.edge_touched[edge as usize] = true;
+            if let Some(block) = self.edge_blocks.get_mut(edge as usize) {
+                block[0] += wx * second[0];
+                block[1] += wx * second[1];
+                block[2] += wy * second[0];
+                block[3] += wy * second[1];
+            }
         }
         self.photometric[0] += weight * pg * pg;
         self.photometric[1] += weight * pg * pb;
