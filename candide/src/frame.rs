@@ -57,6 +57,36 @@ impl Plane {
         (self.mix(&taps), other.mix(&taps))
     }
 
+    /// [`Self::sample`] where (x, y) is known to be inside [0, width − 1) × [0, height − 1)
+    /// (no clamps; out of range reads as 0, never out of bounds).
+    #[inline(always)]
+    pub fn sample_inside(&self, x: f32, y: f32) -> f32 {
+        let taps = self.taps_inside(x, y);
+        self.mix(&taps)
+    }
+
+    /// [`Self::sample_pair`] where (x, y) is inside, as [`Self::sample_inside`].
+    #[inline(always)]
+    pub fn sample_pair_inside(&self, other: &Plane, x: f32, y: f32) -> (f32, f32) {
+        let taps = self.taps_inside(x, y);
+        if other.width != self.width || other.height != self.height {
+            return (self.mix(&taps), other.sample(x, y));
+        }
+        (self.mix(&taps), other.mix(&taps))
+    }
+
+    #[inline(always)]
+    fn taps_inside(&self, x: f32, y: f32) -> BilinearTaps {
+        let (x0, y0) = (truncate_coordinate(x), truncate_coordinate(y));
+        let top = y0 * self.width + x0;
+        BilinearTaps {
+            top: [top, top + 1],
+            bottom: [top + self.width, top + self.width + 1],
+            fx: x - x0 as f32,
+            fy: y - y0 as f32,
+        }
+    }
+
     /// The clamped 2×2 neighbourhood of (x, y): the indices of its top and bottom
     /// rows' first and second tap, and the fractions (fx, fy).
     #[inline(always)]

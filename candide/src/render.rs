@@ -519,9 +519,45 @@ fn ceil_fast(x: f32) -> f32 {
     }
 }
 
+/// A span's depth and texture coordinates as affine functions of the pixel's offset k
+/// along it: (value at k = 0, step per pixel).
+struct DepthSpan {
+    z: (f32, f32),
+    u: (f32, f32),
+    v: (f32, f32),
+}
+
+impl DepthSpan {
+    /// Calls `put(k, u, v)` for each pixel nearer than the depth buffer, updating it
+    /// and marking the pixel in `mask_row`.
+    #[inline(always)]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN depth must fail the depth test
+    fn visit(
+        &self,
+        depth_row: &mut [f32],
+        mut mask_row: Option<&mut [u8]>,
+        mut put: impl FnMut(usize, f32, f32),
+    ) {
+        for (k, d) in depth_row.iter_mut().enumerate() {
+            let t = k as f32;
+            let z = self.z.0 + t * self.z.1;
+            if !(z < *d) {
+                continue;
+            }
+            *d = z;
+            put(k, self.u.0 + t * self.u.1, self.v.0 + t * self.v.1);
+            if let Some(m) = mask_row.as_deref_mut().and_then(|m| m.get_mut(k)) {
+                *m = 255;
+            }
+        }
+    }
+}
+
 /// Rasterises one triangle into `plane` (and `plane2` for the second chroma plane).
-/// A row at a time, on slices of the row: the per-pixel work is the depth test and the
-/// look-ups, without the index arithmetic and the fill's match (the decoder's cost).
+/// A row at a time, on slices of the row, with depth and texture coordinates stepped as
+/// affine functions of the column: the per-pixel work is the depth test and the
+/// look-ups (the decoder's cost). Where the triangle's texture corners are all inside
+/// the texture, the look-ups skip the border clamps.
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN depth must fail the depth test
 fn raster(
     tri: &[Vertex; 3],
@@ -537,6 +573,17 @@ fn raster(
     let (dzb, dzc) = (b.z - a.z, c.z - a.z);
     let (dub, duc) = (b.sx - a.sx, c.sx - a.sx);
     let (dvb, dvc) = (b.sy - a.sy, c.sy - a.sy);
+    // Inside with a margin: every bilinear tap of every pixel is in the texture.
+    let interior = |p: &Plane| {
+        let (hi_x, hi_y) = (p.width as f32 - 1.001, p.height as f32 - 1.001);
+        [a, b, c]
+            .iter()
+            .all(|v| v.sx >= 0.0 && v.sy >= 0.0 && v.sx <= hi_x && v.sy <= hi_y)
+    };
+    let unclamped = match fill {
+        Fill::Texture(src, src2) => interior(src) && src2.is_none_or(interior),
+        Fill::Flat(..) => false,
+    };
     scan_spans(corners, w, h, |span| {
         let start = span.y * w;
         let range = start + span.first..start + span.last + 1;
@@ -546,40 +593,62 @@ fn raster(
         ) else {
             return;
         };
-        let mut out2_row = plane2
+        let out2_row = plane2
             .as_deref_mut()
             .and_then(|p| p.data.get_mut(range.clone()));
-        let mut mask_row = mask
+        let mask_row = mask
             .as_deref_mut()
             .and_then(|m| m.data.get_mut(range.clone()));
-        for (k, x) in (span.first..=span.last).enumerate() {
-            let (beta, gamma) = span.weights(x);
-            let z = a.z + beta * dzb + gamma * dzc;
-            if !(z < depth_row[k]) {
-                continue;
+        // z, u and v are affine in x along the row: their value at the span's first
+        // pixel and their step per pixel.
+        let (beta, gamma) = span.weights(span.first);
+        let affine = |at_a: f32, db: f32, dc: f32| {
+            (
+                at_a + beta * db + gamma * dc,
+                span.beta_x * db + span.gamma_x * dc,
+            )
+        };
+        let (z0, zx) = affine(a.z, dzb, dzc);
+        let (u0, ux) = affine(a.sx, dub, duc);
+        let (v0, vx) = affine(a.sy, dvb, dvc);
+        let depth_span = DepthSpan {
+            z: (z0, zx),
+            u: (u0, ux),
+            v: (v0, vx),
+        };
+        // One loop per kind of fill, each with its own look-up (no match per pixel).
+        let mask = mask_row;
+        match (fill, out2_row) {
+            (Fill::Texture(src, Some(src2)), Some(out2)) if unclamped => {
+                depth_span.visit(depth_row, mask, |k, u, v| {
+                    let (p, q) = src.sample_pair_inside(src2, u, v);
+                    out_row[k] = (p + 0.5) as u8;
+                    out2[k] = (q + 0.5) as u8;
+                })
             }
-            depth_row[k] = z;
-            match fill {
-                Fill::Texture(src, src2) => {
-                    let u = a.sx + beta * dub + gamma * duc;
-                    let v = a.sy + beta * dvb + gamma * dvc;
-                    if let (Some(o2), Some(s2)) = (out2_row.as_deref_mut(), src2) {
-                        let (first, second) = src.sample_pair(s2, u, v);
-                        out_row[k] = (first + 0.5) as u8;
-                        o2[k] = (second + 0.5) as u8;
-                    } else {
-                        out_row[k] = (src.sample(u, v) + 0.5) as u8;
-                    }
-                }
-                Fill::Flat(v1, v2) => {
+            (Fill::Texture(src, Some(src2)), Some(out2)) => {
+                depth_span.visit(depth_row, mask, |k, u, v| {
+                    let (p, q) = src.sample_pair(src2, u, v);
+                    out_row[k] = (p + 0.5) as u8;
+                    out2[k] = (q + 0.5) as u8;
+                })
+            }
+            (Fill::Texture(src, _), _) if unclamped => {
+                depth_span.visit(depth_row, mask, |k, u, v| {
+                    out_row[k] = (src.sample_inside(u, v) + 0.5) as u8;
+                })
+            }
+            (Fill::Texture(src, _), _) => depth_span.visit(depth_row, mask, |k, u, v| {
+                out_row[k] = (src.sample(u, v) + 0.5) as u8;
+            }),
+            (Fill::Flat(v1, v2), out2) => {
+                let mut out2 = out2;
+                depth_span.visit(depth_row, mask, |k, _, _| {
                     out_row[k] = v1;
-                    if let Some(o2) = out2_row.as_deref_mut() {
+                    if let Some(o2) = out2.as_deref_mut() {
                         o2[k] = v2;
                     }
-                }
-            }
-            if let Some(m) = mask_row.as_deref_mut() {
-                m[k] = 255;
+                })
             }
         }
     });
