@@ -56,9 +56,6 @@ pub struct DenseOptions {
     /// A coarse level stops once a step moves the face by less than this RMS (pixels of
     /// the finest level).
     pub coarse_stop_motion: f64,
-    /// The finest level stops below this RMS motion per step (pixels): half the
-    /// quantiser's finest step at QCIF (0.02 pel), a precision the stream cannot carry.
-    pub fine_stop_motion: f64,
     /// Huber threshold in robust standard deviations.
     pub huber_k: f32,
     /// Prior weight pulling AUs towards 0 (per unit² and sample). Weak: the eyelids
@@ -105,7 +102,6 @@ impl Default for DenseOptions {
             max_samples: 3000,
             max_coarse_samples: 600,
             coarse_stop_motion: 0.2,
-            fine_stop_motion: 0.01,
             huber_k: 1.345,
             unit_prior: 0.05,
             loss_residual: 30.0,
@@ -868,8 +864,11 @@ impl MotionEstimator for DenseEstimator {
             // its step moves the face by less than `coarse_stop_motion` pixels the finest
             // level does the rest (measured: 6 coarse iterations at the cost of 3, the
             // same face PSNR at 300-2000 bit/s).
+            // The finest level runs all its iterations: stopping it once a step moved
+            // the face by less than half the quantiser's finest step saved 1 % and lost
+            // the track at a hard frame of deadline_qcif.
             let stop = if level == 0 {
-                self.options.fine_stop_motion
+                0.0
             } else {
                 self.options.coarse_stop_motion
             };
