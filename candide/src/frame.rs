@@ -50,11 +50,7 @@ impl Plane {
     /// planes) at one point, the weights found once.
     #[inline(always)]
     pub fn sample_pair(&self, other: &Plane, x: f32, y: f32) -> (f32, f32) {
-        let taps = self.taps(x, y);
-        if other.width != self.width || other.height != self.height {
-            return (self.mix(&taps), other.sample(x, y));
-        }
-        (self.mix(&taps), other.mix(&taps))
+        self.mix_pair(other, &self.taps(x, y), x, y)
     }
 
     /// [`Self::sample`] where (x, y) is known to be inside [0, width − 1) × [0, height − 1)
@@ -68,11 +64,17 @@ impl Plane {
     /// [`Self::sample_pair`] where (x, y) is inside, as [`Self::sample_inside`].
     #[inline(always)]
     pub fn sample_pair_inside(&self, other: &Plane, x: f32, y: f32) -> (f32, f32) {
-        let taps = self.taps_inside(x, y);
+        self.mix_pair(other, &self.taps_inside(x, y), x, y)
+    }
+
+    /// This plane and `other` mixed at `taps` (this plane's), or `other` looked up on
+    /// its own where its size differs.
+    #[inline(always)]
+    fn mix_pair(&self, other: &Plane, taps: &BilinearTaps, x: f32, y: f32) -> (f32, f32) {
         if other.width != self.width || other.height != self.height {
-            return (self.mix(&taps), other.sample(x, y));
+            return (self.mix(taps), other.sample(x, y));
         }
-        (self.mix(&taps), other.mix(&taps))
+        (self.mix(taps), other.mix(taps))
     }
 
     #[inline(always)]
