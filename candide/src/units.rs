@@ -62,6 +62,19 @@ impl Auv {
         Auv::UpperLidRaiser,
     ];
 
+    /// The values within which the unit draws a face (SPEC §5.5): the units are defined
+    /// for 0..1 ("fully activated" = 1), a little below 0 absorbs a reference that is not
+    /// neutral (for the jaw only -0.1: a jaw at rest is nearly closed); brows lowered
+    /// past 0.45 fold over the upper lids (Candide-3.1.6 at 0.65 alone, earlier with the
+    /// outer brows lowered).
+    pub fn plausible_range(self) -> (f64, f64) {
+        match self {
+            Auv::JawDrop => (-0.1, 1.0),
+            Auv::BrowLowerer => (-0.3, 0.45),
+            _ => (-0.3, 1.0),
+        }
+    }
+
     /// The AUV number of R's Appendix C (the `AUVn` of the name comment).
     pub fn number(self) -> u32 {
         match self {

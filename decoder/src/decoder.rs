@@ -83,6 +83,9 @@ pub enum Notice {
     Dropped { first: u64, count: u64 },
     /// A new calibration applies from this frame.
     Recalibrated { frame: u64 },
+    /// The stream asked for a state clearly outside the plausible ones (SPEC §5.5): it
+    /// was drawn clamped into them (said once; the count is in the summary).
+    Implausible { frame: u64 },
     /// The input ends inside a packet.
     Truncated { frames: u64 },
 }
@@ -130,6 +133,11 @@ impl std::fmt::Display for Notice {
                 )
             }
             Notice::Recalibrated { frame } => write!(f, "recalibration at frame {frame}"),
+            Notice::Implausible { frame } => write!(
+                f,
+                "frame {frame} asks for an implausible face (pose, size or AU values past \
+                 SPEC §5.5's bounds): drawn clamped into them"
+            ),
             Notice::Truncated { frames } => write!(
                 f,
                 "truncated stream: the input ends inside a packet after {frames} frames"
@@ -194,6 +202,8 @@ pub struct DecodeSummary {
     pub dropped_frames: u64,
     pub damage_reports: u64,
     pub recalibrations: u64,
+    /// Frames whose values were clamped into the plausible states before drawing.
+    pub implausible_frames: u64,
     pub truncated: bool,
 }
 
@@ -302,11 +312,14 @@ impl Decoder {
         &self.model
     }
 
-    /// The model state a frame's parameter vector stands for under the stream's current
-    /// calibration (shape, scale: what the last frame out was rendered with), and the
-    /// camera; None before the first Header.
+    /// The model state a frame's parameter vector is drawn with under the stream's
+    /// current calibration (shape, scale: what the last frame out was rendered with;
+    /// clamped into SPEC §5.5's plausible states), and the camera; None before the first
+    /// Header.
     pub fn state(&self, values: &[f32]) -> Option<(FaceState, Camera)> {
-        self.synth.as_ref().map(|s| (s.state(values), *s.camera()))
+        self.synth
+            .as_ref()
+            .map(|s| (s.drawn_state(values), *s.camera()))
     }
 
     pub fn header(&self) -> Option<&Header> {
@@ -432,7 +445,7 @@ impl Decoder {
             Notice::Damaged(_) => s.damage_reports = s.damage_reports.saturating_add(1),
             Notice::Recalibrated { .. } => s.recalibrations = s.recalibrations.saturating_add(1),
             Notice::Truncated { .. } => self.summary.truncated = true,
-            Notice::NoTexture { .. } => {}
+            Notice::NoTexture { .. } | Notice::Implausible { .. } => {}
         }
         self.pending.push_back(Output::Notice(n));
     }
@@ -560,7 +573,14 @@ impl Decoder {
             return; // the protocol delivers no frame before a header
         };
         let no_texture = !synth.has_texture();
+        let implausible = synth.plausibility().clearly_outside(&values);
         let rendered = synth.render(&values);
+        if implausible {
+            self.summary.implausible_frames += 1;
+            if self.summary.implausible_frames == 1 {
+                self.notice(Notice::Implausible { frame: index });
+            }
+        }
         if no_texture && !self.warned_no_texture {
             self.warned_no_texture = true;
             self.notice(Notice::NoTexture { frame: index });

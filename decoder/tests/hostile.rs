@@ -229,3 +229,153 @@ fn datagrams_of_another_model_are_refused() {
     assert!(matches!(d.receive(), Ok(None)));
     assert!(matches!(d.outcome(), Err(DecodeError::Stopped(_))));
 }
+
+/// A stream (the committed clip's header and texture) that asks, by well-formed Refresh
+/// packets within the protocol's limits, for absurd states: rotations of hundreds of
+/// radians, a face thousands of frames away or behind the camera, AU values of
+/// thousands. The decoder draws each clamped into SPEC §5.5's bounds: the picture is
+/// the clamped state's, the face stays in the frame at a plausible size, and it says so.
+#[test]
+fn absurd_states_are_drawn_as_a_plausible_face() {
+    use candide::{Model, ShapedFace};
+    use facecodec_encoder::PacketKind;
+    use facecodec_protocol::{Header, Packet, Refresh, StreamEvent, StreamWriter};
+    use facecodec_synthesis::{Plausibility, Synthesizer};
+    let encoded = encode_clip(1000.0);
+    let mut bytes = facecodec_protocol::signature().to_vec();
+    for p in &encoded.packets {
+        if matches!(p.kind, PacketKind::Header | PacketKind::ReferenceTexture) {
+            bytes.extend(&p.data);
+        }
+    }
+    let (mut header, mut texture) = (None, None);
+    let mut stream = facecodec_protocol::StreamDecoder::new(&Model::candide3());
+    for event in stream.feed(&bytes).unwrap() {
+        match event {
+            StreamEvent::Header(h) => header = Some(*h),
+            StreamEvent::Texture { frame, .. } => texture = Some(frame),
+            _ => {}
+        }
+    }
+    let (mut header, texture): (Header, _) = (header.unwrap(), texture.unwrap());
+    // No frame count: the decoder shows exactly the frames asked for.
+    header.frame_count = None;
+    let mut w = StreamWriter::new();
+    let mut bytes = Vec::new(); // the writer starts with the signature
+    w.write_into(&Packet::Header(Box::new(header.clone())), &mut bytes)
+        .unwrap();
+    for p in &encoded.packets {
+        if p.kind == PacketKind::ReferenceTexture {
+            bytes.extend(&p.data);
+        }
+    }
+    let p = header.parameter_count();
+    // Absurd values (within the protocol's |x| ≤ 10^6), coded at the coarsest knob.
+    let ask = |values: &dyn Fn(usize) -> f64| -> Vec<i64> {
+        (0..p)
+            .map(|k| {
+                ((values(k) - header.base[k] as f64) / header.quant.step(k, 47)).round() as i64
+            })
+            .collect()
+    };
+    let absurd: Vec<(&str, Vec<i64>)> = vec![
+        ("huge rotations", ask(&|k| if k < 3 { 500.0 } else { 0.0 })),
+        ("far behind", ask(&|k| if k == 5 { -9e5 } else { 0.0 })),
+        ("at the lens", ask(&|k| if k == 5 { 9e5 } else { 0.0 })),
+        (
+            "far aside",
+            ask(&|k| if k == 3 || k == 4 { 9e5 } else { 0.0 }),
+        ),
+        (
+            "AUs of thousands",
+            ask(&|k| if k >= 6 { 5000.0 } else { 0.0 }),
+        ),
+        (
+            "everything at once",
+            ask(&|k| [-500.0, 500.0, 500.0, -9e5, 9e5, 9e5, -5000.0][k.min(6)]),
+        ),
+    ];
+    for (n, (_, levels)) in absurd.iter().enumerate() {
+        let refresh = Packet::Refresh(Refresh {
+            frame_index: n as u64,
+            q: 47,
+            levels: levels.clone(),
+        });
+        w.write_into(&refresh, &mut bytes).unwrap();
+    }
+    let d = decode_bytes(&bytes, 1 << 16);
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.frames.len(), absurd.len(), "{:?}", d.notices);
+    assert!(d
+        .notices
+        .iter()
+        .any(|n| matches!(n, Notice::Implausible { frame: 0 })));
+
+    let model = Model::candide3();
+    let mut synth = Synthesizer::new(model.clone(), &header).unwrap();
+    let bounds = Plausibility::new(
+        &header.camera,
+        header.width as usize,
+        header.height as usize,
+        &header.base,
+        &header.aus,
+    );
+    synth.set_texture(texture).unwrap();
+    let geometry = synth.clone();
+    let face = ShapedFace::new(&model, &geometry.state(&header.base).shape).unwrap();
+    let extent = |values: &[f32]| {
+        let points = face
+            .project_state(&header.camera, &geometry.state(values))
+            .unwrap();
+        let used: Vec<_> = points
+            .iter()
+            .zip(&model.used_vertices)
+            .filter(|(_, &u)| u)
+            .map(|(p, _)| p.position)
+            .collect();
+        let lo = used.iter().fold(used[0], |a, &b| a.min(b));
+        let hi = used.iter().fold(used[0], |a, &b| a.max(b));
+        ((lo + hi) / 2.0, (hi - lo).length())
+    };
+    let (_, base_size) = extent(&header.base);
+    for (k, (what, _)) in absurd.iter().enumerate() {
+        let asked = &d.values[k];
+        assert!(
+            bounds.clearly_outside(asked),
+            "{what}: {asked:?} is not absurd"
+        );
+        let mut clamped = asked.clone();
+        bounds.clamp(&mut clamped, &header.base);
+        assert!(bounds.contains(&clamped));
+        // What was drawn is the clamped state's picture …
+        let expected = synth.render(&clamped).unwrap();
+        assert!(
+            d.frames[k] == expected,
+            "{what}: not the clamped state's picture"
+        );
+        // … a face whose origin (between the eyes and the mouth) is in the frame and
+        // whose box is at least half inside, at most about twice or half its size.
+        let (centre, size) = extent(&clamped);
+        let c = &header.camera;
+        let z = c.d - clamped[5] as f64;
+        let origin = (
+            c.j0 + c.fx * clamped[3] as f64 / z,
+            c.i0 - c.fy * clamped[4] as f64 / z,
+        );
+        let (w, h) = (header.width as f64, header.height as f64);
+        assert!(
+            (-0.501..=w - 0.499).contains(&origin.0) && (-0.501..=h - 0.499).contains(&origin.1),
+            "{what}: origin {origin:?}"
+        );
+        assert!(
+            (-size / 2.0..w + size / 2.0).contains(&centre.x)
+                && (-size / 2.0..h + size / 2.0).contains(&centre.y),
+            "{what}: centre {centre}"
+        );
+        let ratio = size / base_size;
+        assert!(
+            (0.45..=2.2).contains(&ratio),
+            "{what}: size {ratio:.2}× the base's"
+        );
+    }
+}

@@ -155,6 +155,8 @@ fn recalibration_switches_texture_and_geometry() {
         max_rotation_deg: 0.0,
         max_shift: 0.0,
         max_scale_change: 0.0,
+        // A requested re-fit, not a recovery: the texture counts in the 10-s windows.
+        texture_only_for_recovery: false,
         ..ReinitOptions::default()
     };
     let (encoded, notices) = encode_with_recalibration(always_texture);
@@ -202,8 +204,9 @@ fn recalibration_switches_texture_and_geometry() {
     );
 }
 
-/// A re-fit close to the reference pose keeps the reference texture: only the
-/// Recalibration packet is sent, and the decoder renders the same as the encoder.
+/// A re-fit close to the reference pose keeps the reference texture and the stream's
+/// shape and scale: nothing but the frames' parameters is sent for it (no Recalibration
+/// packet), and the decoder renders the same as the encoder.
 #[test]
 fn recalibration_near_the_reference_pose_keeps_the_texture() {
     use facecodec_decoder::Notice;
@@ -231,10 +234,20 @@ fn recalibration_near_the_reference_pose_keeps_the_texture() {
         .filter(|p| p.kind == PacketKind::ReferenceTexture)
         .count();
     assert_eq!(textures, 1, "the start-up texture only");
+    assert!(
+        !encoded
+            .packets
+            .iter()
+            .any(|p| p.kind == PacketKind::Recalibration),
+        "a re-fit that keeps the texture costs no Recalibration packet"
+    );
     let d = decode_bytes(&encoded.bytes, 1000);
     assert!(d.fatal.is_none(), "{:?}", d.fatal);
     assert_eq!(d.frames.len(), 30);
-    assert!(d.notices.contains(&Notice::Recalibrated { frame: 15 }));
+    assert!(!d
+        .notices
+        .iter()
+        .any(|n| matches!(n, Notice::Recalibrated { .. })));
     for ((n, r), v) in encoded.reconstructed.iter().zip(&d.values) {
         assert_eq!(r, v, "frame {n}");
     }

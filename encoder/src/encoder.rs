@@ -15,6 +15,7 @@ use crate::packet::EncodedPacket;
 use crate::stats::EncodeStats;
 use crate::stream::{same_camera, Stream};
 use crate::EncoderError;
+use candide::FaceState;
 use candide::{Frame, Model};
 use facecodec_protocol::Header;
 use std::collections::VecDeque;
@@ -36,6 +37,10 @@ pub struct FrameReport {
     pub analysis: FrameAnalysis,
     /// The parameter vector sent for this frame, before quantisation.
     pub parameters: Vec<f32>,
+    /// Whether the encoder ran the face mesh on this frame (a calibration, a re-fit
+    /// after a loss or a drift check): tracking-error figures over the other frames
+    /// show the tracker alone.
+    pub consulted_mesh: bool,
 }
 
 /// Something the user should hear about; none of it is an error.
@@ -49,6 +54,12 @@ pub enum Notice {
     FaceFound { input: u64, copies: u64 },
     /// Motion analysis lost the face at this slot.
     TrackingLost { frame: u64, reason: String },
+    /// The drift check found the tracked face `error_percent` % of the eye distance
+    /// off the face mesh's landmarks: tracking restarts from the mesh's fit.
+    Reanchored { frame: u64, error_percent: f64 },
+    /// A re-fit after a loss was not good enough to recalibrate on (a turned or
+    /// half-visible face): the last good face is held, and the search goes on.
+    RefitRejected { frame: u64, reason: String },
     /// Tracked well again without a new fit.
     Recovered { frame: u64 },
     /// A new calibration from this slot on, with or without a new reference texture.
@@ -72,6 +83,17 @@ impl std::fmt::Display for Notice {
             ),
             Notice::TrackingLost { frame, reason } => {
                 write!(f, "tracking lost at frame {frame}: {reason}")
+            }
+            Notice::Reanchored {
+                frame,
+                error_percent,
+            } => write!(
+                f,
+                "re-anchored on the face mesh at frame {frame} (the tracked face was \
+                 {error_percent:.1} % of the eye distance off)"
+            ),
+            Notice::RefitRejected { frame, reason } => {
+                write!(f, "no recalibration at frame {frame}: {reason}")
             }
             Notice::Recovered { frame } => write!(f, "tracking recovered at frame {frame}"),
             Notice::Recalibrated { frame, new_texture } => write!(
@@ -124,6 +146,12 @@ pub struct Encoder {
     initial: Option<Calibration>,
     /// Slot where the face was lost (until it is found again).
     lost_since: Option<u64>,
+    /// Drift checks run, and slots where the face mesh ran (the first calibration's,
+    /// re-fits, checks).
+    mesh_checks: u64,
+    mesh_frames: u64,
+    /// The loss (its `lost_since`) a rejected re-fit was last reported for.
+    rejection_said: Option<u64>,
 }
 
 impl Encoder {
@@ -149,6 +177,9 @@ impl Encoder {
             keep_reconstructed: false,
             initial: None,
             lost_since: None,
+            mesh_checks: 0,
+            mesh_frames: 0,
+            rejection_said: None,
             config,
         })
     }
@@ -284,6 +315,8 @@ impl Encoder {
         };
         let mut stats = stream.finish(&mut self.packets)?;
         stats.frames_before_face = self.waited;
+        stats.mesh_checks = self.mesh_checks;
+        stats.mesh_frames = self.mesh_frames;
         self.move_packets();
         self.finished = Some(stats.clone());
         Ok(stats)
@@ -297,6 +330,8 @@ impl Encoder {
         self.stream.as_ref().map(|s| {
             let mut stats = s.stats();
             stats.frames_before_face = self.waited;
+            stats.mesh_checks = self.mesh_checks;
+            stats.mesh_frames = self.mesh_frames;
             stats
         })
     }
@@ -454,13 +489,30 @@ impl Encoder {
             return Ok(());
         };
         let slot = index;
+        let mut consulted_mesh = slot == 0 && self.config.calibration.is_none();
+        let mut seen = None;
         if self.machine.needs_calibration() && self.machine.should_attempt(slot) {
-            self.refit(frame, slot)?;
+            seen = self.refit(frame, slot)?;
+            consulted_mesh = true;
         }
         let Some(stream) = &mut self.stream else {
             return Ok(());
         };
-        let (analysis, parameters) = stream.push(frame, &mut self.packets)?;
+        let (analysis, parameters) = stream.push(frame, seen.as_ref(), &mut self.packets)?;
+        let every = self.machine.options.reanchor_every_frames;
+        if every > 0
+            && slot > 0
+            && slot % every == 0
+            && analysis.event.is_none()
+            && !self.machine.needs_calibration()
+            && (self.calibrator.is_some() || self.config.calibration.is_none())
+        {
+            self.check_drift(frame, slot, &analysis.state)?;
+            consulted_mesh = true;
+        }
+        if consulted_mesh {
+            self.mesh_frames += 1;
+        }
         match &analysis.event {
             Some(e) => {
                 let reason = LostReason::Analysis {
@@ -491,14 +543,17 @@ impl Encoder {
                     input,
                     analysis,
                     parameters,
+                    consulted_mesh,
                 })));
         }
         Ok(())
     }
 
     /// A calibration attempt after a loss; a fit with another camera than the stream's
-    /// is no fit (a Recalibration does not carry a camera).
-    fn refit(&mut self, frame: &Frame, slot: u64) -> Result<(), EncoderError> {
+    /// is no fit (a Recalibration does not carry a camera). Returns the fit of a face it
+    /// saw, good enough to recalibrate on or not: what the stream shows for this frame
+    /// if analysis cannot track it.
+    fn refit(&mut self, frame: &Frame, slot: u64) -> Result<Option<FaceState>, EncoderError> {
         let reset = self.machine.take_reset();
         let camera = self.stream.as_ref().map(|s| s.header().camera);
         let calibrator = self.calibrator()?;
@@ -512,13 +567,44 @@ impl Encoder {
                 calibrator.reset();
             }
         }
+        self.machine.note_search(slot, result.is_some());
+        let seen = result.as_ref().map(|c| c.state.clone());
+        if let Some(c) = &result {
+            let visible = match c.project(&self.model) {
+                Ok(points) => crate::analysis::visible_fraction(
+                    &points,
+                    &self.model.used_vertices,
+                    frame.width(),
+                    frame.height(),
+                ),
+                Err(_) => 0.0,
+            };
+            if let Some(why) = self.machine.options.refit_rejection(c, visible) {
+                // Said once a loss: while the face stays turned, every frame is tried.
+                if self.rejection_said != self.lost_since {
+                    self.rejection_said = self.lost_since;
+                    self.outputs
+                        .push_back(EncoderOutput::Notice(Notice::RefitRejected {
+                            frame: slot,
+                            reason: why,
+                        }));
+                }
+                result = None;
+            }
+        }
+        let lost_frames = slot - self.lost_since.unwrap_or(slot);
+        let texture_allowed = !self.machine.options.texture_only_for_recovery
+            || self
+                .stream
+                .as_ref()
+                .is_some_and(|s| s.recovery_texture_allowed(lost_frames));
         if let CalibrationEvent::Recalibrated {
             calibration,
             needs_texture,
             ..
-        } = self.machine.on_calibration(slot, result)
+        } = self.machine.on_refit(slot, result, texture_allowed)
         {
-            let lost_frames = slot - self.lost_since.take().unwrap_or(slot);
+            self.lost_since = None;
             if let Some(stream) = &mut self.stream {
                 stream.recalibrate(
                     frame,
@@ -535,6 +621,64 @@ impl Encoder {
                     new_texture: needs_texture,
                 }));
         }
+        Ok(seen)
+    }
+
+    /// The drift check: the face mesh on the frame just analysed; when the tracked
+    /// state is further from its landmarks than the options allow and the mesh's fit is
+    /// good and closer, tracking restarts from the fit at the next frame.
+    fn check_drift(
+        &mut self,
+        frame: &Frame,
+        slot: u64,
+        tracked: &candide::FaceState,
+    ) -> Result<(), EncoderError> {
+        let Some(camera) = self.stream.as_ref().map(|s| *s.camera()) else {
+            return Ok(());
+        };
+        self.mesh_checks += 1;
+        let calibrator = self.calibrator()?;
+        let Some(fit) = calibrator.calibrate(frame)? else {
+            return Ok(());
+        };
+        let Some(landmarks) = calibrator.landmarks().map(<[_]>::to_vec) else {
+            return Ok(());
+        };
+        if !same_camera(&fit.camera, &camera) {
+            return Ok(());
+        }
+        // Landmarks that are no face to measure against (a tiny IOD) tell nothing.
+        let Ok(error) =
+            crate::calibration::mapping_error(&self.model, &camera, tracked, &landmarks)
+        else {
+            return Ok(());
+        };
+        let options = self.machine.options;
+        if error.mean_percent <= options.reanchor_error_percent
+            || fit.quality.error.mean_percent >= error.mean_percent
+        {
+            return Ok(());
+        }
+        let visible = match fit.project(&self.model) {
+            Ok(points) => crate::analysis::visible_fraction(
+                &points,
+                &self.model.used_vertices,
+                frame.width(),
+                frame.height(),
+            ),
+            Err(_) => 0.0,
+        };
+        if options.refit_rejection(&fit, visible).is_some() {
+            return Ok(());
+        }
+        if let Some(stream) = &mut self.stream {
+            stream.reanchor(&fit.state);
+        }
+        self.outputs
+            .push_back(EncoderOutput::Notice(Notice::Reanchored {
+                frame: slot,
+                error_percent: error.mean_percent,
+            }));
         Ok(())
     }
 
@@ -553,5 +697,8 @@ fn describe_event(e: &crate::analysis::TrackingEvent) -> String {
             "only {:.0} % of the face is inside the frame",
             visible_fraction * 100.0
         ),
+        crate::analysis::TrackingEvent::Implausible { what } => {
+            format!("the fit is no plausible face: {what}")
+        }
     }
 }

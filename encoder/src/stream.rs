@@ -2,6 +2,7 @@
 //! motion analysis → parameter vector → rate control → packets. The [`crate::Encoder`]
 //! opens it once the face is calibrated and drives it.
 
+use crate::analysis::TrackingEvent;
 use crate::analysis::{estimator, AnalysisSetup, FrameAnalysis, MotionEstimator};
 use crate::config::{texture_budget_bytes, EncoderConfig};
 use crate::packet::{EncodedPacket, PacketKind};
@@ -14,7 +15,7 @@ use facecodec_protocol::{
     encode_texture, Header, Packet, PacketConfig, ParameterEncoder, RateConfig, RateController,
     ReferenceTexture,
 };
-use facecodec_synthesis::{coded_state, parameter_vector};
+use facecodec_synthesis::{coded_state, parameter_vector, state_from_parameters, Plausibility};
 use std::collections::VecDeque;
 
 /// Bytes a ReferenceTexture packet adds around the JPEG data (type, length, frame
@@ -74,6 +75,14 @@ pub fn build_header(
         .filter(|&n| n < u32::MAX);
     Ok(h)
 }
+
+/// Most a head turns between two frames (radians; 17°, 500°/s at 30 fps): a fit that
+/// jumps further has lost the face.
+const MAX_TURN_PER_FRAME: f64 = 0.3;
+/// Most the face's size changes between two frames (the factor).
+const MAX_SIZE_STEP: f64 = 1.25;
+/// Most the face moves between two frames, as a fraction of the frame width.
+const MAX_SHIFT_PER_FRAME: f64 = 0.25;
 
 /// The largest sum of bits over any window of `window` consecutive frame slots.
 #[derive(Debug, Clone)]
@@ -141,6 +150,8 @@ pub(crate) struct Stream {
     stream_bytes: u64,
     lost_frames: u64,
     recalibrations: u64,
+    reanchors: u64,
+    mesh_shown_frames: u64,
     recalibration_textures: u64,
     missing_frames: u64,
     residual_sum: f64,
@@ -152,6 +163,12 @@ pub(crate) struct Stream {
     last_recovery: Option<u64>,
     /// The last parameter vector coded (a missing slot repeats it, skipped).
     last_parameters: Vec<f32>,
+    /// The last vector of a well-tracked frame: held while the face is lost.
+    last_good: Vec<f32>,
+    /// Whether the previous frame was tracked well (the jump check compares with it).
+    previous_good: bool,
+    /// SPEC §5.5's bounds for the current base state.
+    bounds: Plausibility,
     reconstructed: Vec<(u64, Vec<f32>)>,
     keep_reconstructed: bool,
     finished: Option<EncodeStats>,
@@ -195,6 +212,15 @@ impl Stream {
         )?;
         let mut stream = Stream {
             last_parameters: header.base.clone(),
+            last_good: header.base.clone(),
+            previous_good: true,
+            bounds: Plausibility::new(
+                &camera,
+                config.format.width,
+                config.format.height,
+                &header.base,
+                &config.units,
+            ),
             model,
             header: header.clone(),
             params,
@@ -210,6 +236,8 @@ impl Stream {
             stream_bytes: SIGNATURE_LEN as u64,
             lost_frames: 0,
             recalibrations: 0,
+            reanchors: 0,
+            mesh_shown_frames: 0,
             recalibration_textures: 0,
             missing_frames: 0,
             residual_sum: 0.0,
@@ -331,30 +359,156 @@ impl Stream {
     }
 
     /// Analyses and codes the next frame slot.
+    /// `seen`: a face-mesh fit of this frame (made while the face was lost), shown
+    /// instead of the last good face when analysis cannot track the frame and the fit is
+    /// a plausible face.
     pub(crate) fn push(
         &mut self,
         frame: &Frame,
+        seen: Option<&FaceState>,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
-        let analysis = self.estimator.analyse(frame)?;
-        if analysis.event.is_some() {
-            self.lost_frames += 1;
-        }
+        let mut analysis = self.estimator.analyse(frame)?;
         if analysis.residual.is_finite() {
             self.residual_sum += analysis.residual;
         }
         let mut x = parameter_vector(&self.model, &analysis.state, &self.config.units);
-        // A diverged fit must not stop the stream: hold the base value instead.
-        for (k, v) in x.iter_mut().enumerate() {
-            if !v.is_finite() || v.abs() > 1e5 {
-                *v = self.header.base.get(k).copied().unwrap_or(0.0);
+        // AUs past what the model draws as a face are coded at their bound (SPEC §5.5).
+        self.bounds.clamp_units(&mut x);
+        let implausible = self.implausibility(&x);
+        if analysis.event.is_none() {
+            analysis.event = implausible.clone();
+        }
+        if analysis.event.is_some() {
+            self.lost_frames += 1;
+            // The decoder holds the last good face rather than draw a lost fit; a fit
+            // that is no face restarts the tracker from it too.
+            x.clone_from(&self.last_good);
+            let follow = seen.map(|fit| {
+                let state =
+                    self.with_stream_geometry(&coded_state(&self.model, fit, &self.config.units));
+                let mut v = parameter_vector(&self.model, &state, &self.config.units);
+                self.bounds.clamp_units(&mut v);
+                (state, v)
+            });
+            match follow.filter(|(_, v)| self.bounds.contains(v)) {
+                // The mesh saw a plausible face: show it, and track on from it.
+                Some((state, v)) => {
+                    self.estimator.set_state(state);
+                    self.last_good.clone_from(&v);
+                    x = v;
+                    self.mesh_shown_frames += 1;
+                }
+                None if implausible.is_some() => self.estimator.reset(self.state_of(&x)),
+                None => {}
             }
+            self.previous_good = false;
+        } else {
+            self.last_good.clone_from(&x);
+            self.previous_good = true;
         }
         self.rate.encode(&mut self.params, &x)?;
         self.drain(out)?;
         self.frames += 1;
         self.last_parameters.clone_from(&x);
         Ok((analysis, x))
+    }
+
+    /// Why `x` (its AUs clamped) is no plausible face: a pose outside SPEC §5.5's
+    /// bounds, or (after a well-tracked frame) further from it than a head moves in one
+    /// frame.
+    fn implausibility(&self, x: &[f32]) -> Option<TrackingEvent> {
+        const NAMES: [&str; 6] = ["θh", "θv", "θr", "th", "tv", "tr"];
+        let mut clamped = x.to_vec();
+        if self.bounds.clamp(&mut clamped, &self.last_good) > 0 {
+            let k = (0..x.len()).find(|&k| clamped[k] != x[k]).unwrap_or(0);
+            let name = NAMES
+                .get(k)
+                .map(|n| n.to_string())
+                .or_else(|| self.config.units.get(k - 6).map(|u| u.name().to_string()))
+                .unwrap_or_default();
+            return Some(TrackingEvent::Implausible {
+                what: format!("{name} = {} is past its bound", x[k]),
+            });
+        }
+        if !self.previous_good {
+            return None;
+        }
+        let last = &self.last_good;
+        let turn = (0..3)
+            .map(|k| (x[k] - last[k]).abs() as f64)
+            .fold(0.0, f64::max);
+        let d = self.camera.d;
+        let size = (d - last[5] as f64) / (d - x[5] as f64);
+        let z = d - x[5] as f64;
+        let shift = (self.camera.fx * (x[3] as f64 / z - last[3] as f64 / (d - last[5] as f64)))
+            .hypot(self.camera.fy * (x[4] as f64 / z - last[4] as f64 / (d - last[5] as f64)));
+        let width = self.config.format.width as f64;
+        let what = if turn > MAX_TURN_PER_FRAME {
+            format!("it turned {:.0}° in one frame", turn.to_degrees())
+        } else if !(1.0 / MAX_SIZE_STEP..=MAX_SIZE_STEP).contains(&size) {
+            format!("its size changed {size:.2}× in one frame")
+        } else if shift > MAX_SHIFT_PER_FRAME * width {
+            format!("it moved {shift:.0} pels in one frame")
+        } else {
+            return None;
+        };
+        Some(TrackingEvent::Implausible { what })
+    }
+
+    /// Tracking restarts from `fit` (a face-mesh fit of the frame just pushed) at the
+    /// stream's shape and scale: nothing is sent for it.
+    pub(crate) fn reanchor(&mut self, fit: &FaceState) {
+        let coded = coded_state(&self.model, fit, &self.config.units);
+        let coded = self.with_stream_geometry(&coded);
+        self.estimator.set_state(coded);
+        self.reanchors += 1;
+    }
+
+    /// The stream's camera.
+    pub(crate) fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// Whether a new texture now would be a recovery texture (SPEC §6.1: the face lost
+    /// for over a second, none in the last 10 s), counted apart from the windows.
+    pub(crate) fn recovery_texture_allowed(&self, lost_frames: u64) -> bool {
+        let fps = self.config.format.fps_f64();
+        let ten_seconds = (10.0 * fps).round() as u64;
+        lost_frames > fps.ceil() as u64
+            && self
+                .last_recovery
+                .is_none_or(|s| self.frames >= s + ten_seconds)
+    }
+
+    /// A fit (with its own shape and scale) as a state of this stream's shape and
+    /// scale m: the same rotation and AUs, the depth that gives the face the same
+    /// projected size (m / (d − tr) = s / (d − tr')), and the shift that keeps its
+    /// centre where it was.
+    fn with_stream_geometry(&self, fit: &FaceState) -> FaceState {
+        let d = self.camera.d;
+        let m = self.reference_state.pose.scale;
+        let mut s = fit.clone();
+        s.shape.clone_from(&self.reference_state.shape);
+        let t = fit.pose.translation;
+        let fit_distance = d - t.z;
+        let distance = m * fit_distance / fit.pose.scale.max(1e-9);
+        s.pose.scale = m;
+        s.pose.translation.z = d - distance;
+        s.pose.translation.x = t.x * distance / fit_distance;
+        s.pose.translation.y = t.y * distance / fit_distance;
+        s
+    }
+
+    /// The tracker's state of a parameter vector (the stream's shape and scale).
+    fn state_of(&self, x: &[f32]) -> FaceState {
+        state_from_parameters(
+            &self.model,
+            x,
+            &self.config.units,
+            &self.reference_state.shape,
+            self.reference_state.pose.scale,
+        )
     }
 
     /// A frame slot with no frame (a live source's late frame): sent as skipped, so
@@ -395,7 +549,17 @@ impl Stream {
         }
         let mut coded = coded_state(&self.model, state, &self.config.units);
         if !new_texture {
-            coded.shape.clone_from(&self.reference_state.shape);
+            // The person and the texture stay: the fit is re-expressed with the
+            // stream's shape and scale and tracking restarts from it. Nothing is sent
+            // for it: the next frames code the new state against the prediction at the
+            // stream's own precision, like any motion.
+            coded = self.with_stream_geometry(&coded);
+            self.estimator.reset(coded.clone());
+            let x = parameter_vector(&self.model, &coded, &self.config.units);
+            self.last_good.clone_from(&x);
+            self.previous_good = true;
+            self.recalibrations += 1;
+            return Ok(());
         }
         let x = parameter_vector(&self.model, &coded, &self.config.units);
         let shape: Vec<f32> = coded.shape.iter().map(|&v| v as f32).collect();
@@ -405,13 +569,7 @@ impl Stream {
         self.rate.record_extra(bits);
         self.drain(out)?;
         if new_texture {
-            let fps = self.config.format.fps_f64();
-            let second = fps.ceil() as u64;
-            let ten_seconds = (10.0 * fps).round() as u64;
-            let recovery = lost_frames > second
-                && self
-                    .last_recovery
-                    .is_none_or(|s| self.frames >= s + ten_seconds);
+            let recovery = self.recovery_texture_allowed(lost_frames);
             let n = self.write_texture(reference, recovery, out)?;
             self.recalibration_texture_bytes += n;
             if recovery {
@@ -433,6 +591,16 @@ impl Stream {
         } else {
             self.estimator.reset(coded);
         }
+        // The Recalibration's state is the decoder's new base: the bounds follow it.
+        self.bounds = Plausibility::new(
+            &self.camera,
+            self.config.format.width,
+            self.config.format.height,
+            &x,
+            &self.config.units,
+        );
+        self.last_good.clone_from(&x);
+        self.previous_good = true;
         self.last_parameters = x;
         self.recalibrations += 1;
         Ok(())
@@ -500,6 +668,10 @@ impl Stream {
             recovery_texture_bytes: self.recovery_texture_bytes,
             tracking_loss_frames: self.lost_frames,
             recalibrations: self.recalibrations,
+            mesh_checks: 0,
+            reanchors: self.reanchors,
+            mesh_shown_frames: self.mesh_shown_frames,
+            mesh_frames: 0,
             recalibration_textures: self.recalibration_textures,
             frames_before_face: 0,
             missing_frames: self.missing_frames,

@@ -8,11 +8,15 @@
 //!   values in the order of the stream's AU set) to and from a [`candide::FaceState`].
 //! - [`Synthesizer`]: a state plus the reference texture (with the state it was taken
 //!   at) to a 4:2:0 picture, by Candide's planar-textured renderer.
+//! - [`Plausibility`]: the bounds of SPEC §5.5 that every rendered state is clamped into,
+//!   so that no stream can draw a broken face.
 
 pub mod parameters;
+pub mod plausible;
 mod synthesizer;
 
 pub use parameters::{coded_state, parameter_vector, state_from_parameters};
+pub use plausible::Plausibility;
 pub use synthesizer::Synthesizer;
 
 /// The one error type of the synthesis crate.

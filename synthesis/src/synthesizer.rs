@@ -1,6 +1,7 @@
 //! A state plus the reference texture to a picture.
 
 use crate::parameters::state_from_parameters;
+use crate::plausible::Plausibility;
 use crate::SynthesisError;
 use candide::{Auv, Camera, FaceState, Frame, ImagePoint, Mask, Model, Renderer, ShapedFace};
 use facecodec_protocol::Header;
@@ -26,6 +27,8 @@ pub struct Synthesizer {
     /// A flat grey stand-in for a texture that never came (not a texture).
     grey: Option<Frame>,
     target: Vec<ImagePoint>,
+    /// SPEC §5.5's bounds for this geometry: every rendered vector is clamped into them.
+    bounds: Plausibility,
 }
 
 impl Synthesizer {
@@ -46,6 +49,7 @@ impl Synthesizer {
             source: Vec::new(),
             grey: None,
             target: Vec::new(),
+            bounds: Plausibility::new(&header.camera, w, h, &header.base, &header.aus),
         };
         s.set_header(header)?;
         Ok(s)
@@ -73,6 +77,7 @@ impl Synthesizer {
         self.shape = header.shape.iter().map(|&v| v as f64).collect();
         self.scale = header.model_scale;
         self.base = header.base.clone();
+        self.bounds = Plausibility::new(&self.camera, w, h, &self.base, &self.units);
         Ok(())
     }
 
@@ -94,6 +99,13 @@ impl Synthesizer {
         self.shape = shape.iter().map(|&v| v as f64).collect();
         self.scale = model_scale;
         self.base = base.to_vec();
+        self.bounds = Plausibility::new(
+            &self.camera,
+            self.width,
+            self.height,
+            &self.base,
+            &self.units,
+        );
         true
     }
 
@@ -155,9 +167,24 @@ impl Synthesizer {
         Ok(())
     }
 
-    /// The picture of a parameter vector. Without a texture, a flat grey one stands in.
+    /// The state [`Self::render`] draws for a parameter vector: clamped into the
+    /// plausible states (SPEC §5.5).
+    pub fn drawn_state(&self, values: &[f32]) -> FaceState {
+        let mut plausible = values.to_vec();
+        self.bounds.clamp(&mut plausible, &self.base);
+        self.state(&plausible)
+    }
+
+    /// SPEC §5.5's bounds of this stream's geometry.
+    pub fn plausibility(&self) -> &Plausibility {
+        &self.bounds
+    }
+
+    /// The picture of a parameter vector, clamped into the plausible states first
+    /// (SPEC §5.5), so that no stream draws a broken face. Without a texture, a flat grey
+    /// one stands in.
     pub fn render(&mut self, values: &[f32]) -> Result<Frame, SynthesisError> {
-        let state = self.state(values);
+        let state = self.drawn_state(values);
         self.render_state(&state, None)
     }
 

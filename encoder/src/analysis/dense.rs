@@ -903,6 +903,10 @@ impl MotionEstimator for DenseEstimator {
         self.gain = 1.0;
         self.offset = 0.0;
     }
+
+    fn set_state(&mut self, state: FaceState) {
+        self.state = state;
+    }
 }
 
 #[cfg(test)]

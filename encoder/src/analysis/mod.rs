@@ -51,6 +51,9 @@ pub enum TrackingEvent {
     ResidualTooHigh { residual: f64, limit: f64 },
     /// Too much of the projected face is outside the frame.
     FaceLeftFrame { visible_fraction: f64 },
+    /// The fit is not a plausible face (SPEC §5.5's bounds), or it jumped further in one
+    /// frame than a head moves: `what` says which.
+    Implausible { what: String },
 }
 
 /// The result of analysing one frame.
@@ -83,6 +86,11 @@ pub trait MotionEstimator {
     fn analyse(&mut self, frame: &Frame) -> Result<FrameAnalysis, crate::EncoderError>;
     /// Restarts from a new calibration (after tracking loss), keeping the reference.
     fn reset(&mut self, state: FaceState);
+    /// Moves the tracker to `state` (re-anchoring), keeping what it learnt of the
+    /// frames (the lighting); by default a [`Self::reset`].
+    fn set_state(&mut self, state: FaceState) {
+        self.reset(state);
+    }
 }
 
 /// Builds the chosen estimator.
@@ -99,8 +107,12 @@ pub fn estimator(
     })
 }
 
-/// Bounds that keep AU values sane: the model's units are defined for 0..1
-/// ("fully activated" = 1); a little below 0 absorbs a reference that is not neutral.
+/// The box the analysis fits each AU in: the model's units are defined for 0..1 ("fully
+/// activated" = 1); a little below 0 absorbs a reference that is not neutral. Wider than
+/// the plausible range the decoder draws (`Auv::plausible_range`, SPEC §5.5) for the
+/// brows: a fit held at that bound biases the upper lid that shares their vertices (the
+/// point-sampled synthetic upper lid error 0.026 → 0.034), so the encoder clamps what it
+/// codes instead.
 pub fn au_bounds(auv: Auv) -> (f64, f64) {
     match auv {
         Auv::JawDrop => (-0.1, 1.0),

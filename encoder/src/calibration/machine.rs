@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 /// When a re-fit may keep the old reference texture: its pose must be close to the
 /// reference calibration's pose, so the reference frame's texture still fits the mesh.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct ReinitOptions {
     /// Largest difference of each rotation angle, degrees.
     pub max_rotation_deg: f64,
@@ -24,6 +25,27 @@ pub struct ReinitOptions {
     /// face-mesh run, and a face that keeps failing must not cost one every frame
     /// (the encoder sets it to one second of frames; 0: try every frame).
     pub min_gap_frames: u64,
+    /// A re-fit is accepted only for a frontal face: each rotation angle within this,
+    /// degrees (a profile view is no calibration: wait for a frontal one).
+    pub max_refit_rotation_deg: f64,
+    /// … and a good fit: mean landmark distance at most this, % of the inter-ocular
+    /// distance (the first calibration's figure is 2.4-3.0 %).
+    pub max_refit_error_percent: f64,
+    /// … and the whole face in the frame: at least this fraction of its vertices inside.
+    pub min_refit_visible: f64,
+    /// A new reference texture only when SPEC §6.1 counts it apart (a recovery
+    /// texture: the face lost for over a second, none in the last 10 s); otherwise a
+    /// re-fit keeps the old texture. False: whenever the pose moved away (a texture then
+    /// counts in the 10-s windows and can break them).
+    pub texture_only_for_recovery: bool,
+    /// While tracking, every this many frames the face mesh is run on the frame and the
+    /// tracked state measured against its landmarks (0: never; the encoder sets it from
+    /// the frame rate).
+    pub reanchor_every_frames: u64,
+    /// … and when the tracked state is further than this from the landmarks (mean, % of
+    /// the inter-ocular distance) and the mesh's fit is good and closer, tracking
+    /// restarts from the fit (re-anchoring: no drift).
+    pub reanchor_error_percent: f64,
 }
 
 impl Default for ReinitOptions {
@@ -34,6 +56,12 @@ impl Default for ReinitOptions {
             max_scale_change: 0.06,
             min_face_flag: 0.5,
             min_gap_frames: 0,
+            max_refit_rotation_deg: 20.0,
+            max_refit_error_percent: 5.0,
+            min_refit_visible: 0.95,
+            texture_only_for_recovery: true,
+            reanchor_every_frames: 0,
+            reanchor_error_percent: 6.0,
         }
     }
 }
@@ -51,6 +79,31 @@ impl ReinitOptions {
             / reference.scale.max(1e-9);
         let scale = (new.scale / reference.scale.max(1e-9) - 1.0).abs();
         dr <= self.max_rotation_deg && shift <= self.max_shift && scale <= self.max_scale_change
+    }
+
+    /// Why a re-fit is not good enough to recalibrate on (None: it is), given the
+    /// fraction of its vertices inside the frame.
+    pub fn refit_rejection(&self, c: &Calibration, visible: f64) -> Option<String> {
+        let turn = c.pose().rotation.abs().max_element().to_degrees();
+        let error = c.quality.error.mean_percent;
+        if turn > self.max_refit_rotation_deg {
+            Some(format!(
+                "the face is turned {turn:.0}° (over {:.0}°)",
+                self.max_refit_rotation_deg
+            ))
+        } else if error.is_nan() || error > self.max_refit_error_percent {
+            Some(format!(
+                "the fit is {error:.1} % of the eye distance off the landmarks (over {:.1} %)",
+                self.max_refit_error_percent
+            ))
+        } else if visible < self.min_refit_visible {
+            Some(format!(
+                "only {:.0} % of the face is in the frame",
+                visible * 100.0
+            ))
+        } else {
+            None
+        }
     }
 }
 
@@ -128,6 +181,8 @@ pub struct CalibrationMachine {
     reset_pending: bool,
     /// Frame of the last (re)calibration.
     last_calibration: u64,
+    /// While lost: the last attempt's frame, and whether it saw a face (fit or not).
+    last_search: Option<(u64, bool)>,
 }
 
 impl CalibrationMachine {
@@ -141,6 +196,7 @@ impl CalibrationMachine {
             current: None,
             reset_pending: false,
             last_calibration: 0,
+            last_search: None,
         }
     }
 
@@ -154,14 +210,29 @@ impl CalibrationMachine {
     }
 
     /// Whether frame `frame` should be handed to the calibrator: always while waiting
-    /// for the first face; after a loss, once [`ReinitOptions::min_gap_frames`] have
-    /// passed since the last calibration.
+    /// for the first face. After a loss by analysis: at once, then at every frame while
+    /// the attempts see a face (its fit is what the stream shows until one is good enough
+    /// to recalibrate on), and [`ReinitOptions::min_gap_frames`] after one that saw
+    /// none. A requested re-fit: once that gap has passed since the last calibration.
     pub fn should_attempt(&self, frame: u64) -> bool {
-        match self.phase {
+        match &self.phase {
             Phase::WaitingForFace { .. } => true,
-            Phase::Lost { .. } => frame >= self.last_calibration + self.options.min_gap_frames,
+            Phase::Lost {
+                reason: LostReason::Requested,
+                ..
+            } => frame >= self.last_calibration + self.options.min_gap_frames,
+            Phase::Lost { .. } => match self.last_search {
+                None | Some((_, true)) => true,
+                Some((last, false)) => frame >= last + self.options.min_gap_frames,
+            },
             Phase::Calibrated => false,
         }
+    }
+
+    /// The driver's attempt on `frame` while lost saw a face (`seen`), whether or not
+    /// its fit was good enough to recalibrate on.
+    pub fn note_search(&mut self, frame: u64, seen: bool) {
+        self.last_search = Some((frame, seen));
     }
 
     pub fn reference(&self) -> Option<&Calibration> {
@@ -179,6 +250,18 @@ impl CalibrationMachine {
 
     /// The result of a calibration attempt on frame `frame` (None: no face found).
     pub fn on_calibration(&mut self, frame: u64, result: Option<Calibration>) -> CalibrationEvent {
+        self.on_refit(frame, result, true)
+    }
+
+    /// [`Self::on_calibration`], where the driver says whether a new reference texture
+    /// may be sent now (`texture_allowed`; see [`ReinitOptions::texture_only_for_recovery`]):
+    /// if not, a re-fit away from the reference pose keeps the old texture.
+    pub fn on_refit(
+        &mut self,
+        frame: u64,
+        result: Option<Calibration>,
+        texture_allowed: bool,
+    ) -> CalibrationEvent {
         match (&mut self.phase, result) {
             (
                 Phase::WaitingForFace {
@@ -214,7 +297,7 @@ impl CalibrationMachine {
                 let needs_texture = match &self.reference {
                     Some(r) => {
                         r.frame_size != c.frame_size
-                            || !self.options.pose_is_close(r.pose(), c.pose())
+                            || (texture_allowed && !self.options.pose_is_close(r.pose(), c.pose()))
                     }
                     None => true,
                 };
@@ -274,6 +357,7 @@ impl CalibrationMachine {
     }
 
     fn lose(&mut self, frame: u64, reason: LostReason) -> CalibrationEvent {
+        self.last_search = None;
         self.phase = Phase::Lost {
             reason: reason.clone(),
             frames_lost: 0,
@@ -413,7 +497,7 @@ mod tests {
     }
 
     #[test]
-    fn attempts_wait_for_the_gap_and_analysis_can_recover_alone() {
+    fn attempts_follow_a_seen_face_wait_after_none_and_analysis_can_recover_alone() {
         let mut m = CalibrationMachine::new(ReinitOptions {
             min_gap_frames: 10,
             ..ReinitOptions::default()
@@ -421,18 +505,28 @@ mod tests {
         assert!(m.should_attempt(0));
         m.on_calibration(0, Some(calibration(0.0, 0.0)));
         assert!(!m.should_attempt(1));
+        // Lost by analysis: an attempt at once.
         m.on_lost(4, LostReason::Analysis { detail: "x".into() });
         assert!(m.needs_calibration());
-        assert!(!m.should_attempt(9), "within the gap");
-        assert!(m.should_attempt(10));
+        assert!(m.should_attempt(4));
+        // It saw no face: the next one waits for the gap.
+        m.note_search(4, false);
+        m.on_calibration(4, None);
+        assert!(!m.should_attempt(13), "within the gap");
+        assert!(m.should_attempt(14));
+        // It saw a face (turned: no calibration): every frame while it is seen.
+        m.note_search(14, true);
+        m.on_calibration(14, None);
+        assert!(m.should_attempt(15));
         assert!(matches!(
-            m.on_tracking(11),
-            Some(CalibrationEvent::Recovered { frame: 11, .. })
+            m.on_tracking(15),
+            Some(CalibrationEvent::Recovered { frame: 15, .. })
         ));
         assert!(!m.needs_calibration());
-        assert_eq!(m.on_tracking(12), None);
-        // A recalibration restarts the gap.
+        assert_eq!(m.on_tracking(16), None);
+        // A new loss starts afresh.
         m.on_lost(20, LostReason::Analysis { detail: "x".into() });
+        assert!(m.should_attempt(20));
         assert!(matches!(
             m.on_calibration(20, Some(calibration(0.0, 30.0))),
             CalibrationEvent::Recalibrated {
@@ -440,7 +534,8 @@ mod tests {
                 ..
             }
         ));
-        m.on_lost(21, LostReason::Analysis { detail: "x".into() });
+        // A requested re-fit waits for the gap since the last calibration.
+        m.on_lost(21, LostReason::Requested);
         assert!(!m.should_attempt(29));
         assert!(m.should_attempt(30));
     }

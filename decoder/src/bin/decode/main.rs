@@ -414,6 +414,8 @@ fn decode(
         dropped_frames: summary.dropped_frames,
         damage_reports: summary.damage_reports,
         truncated: summary.truncated,
+        implausible_frames: summary.implausible_frames,
+        recalibrations: summary.recalibrations,
         decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),
         parameter_checksum: format!(
             "{:016x}",

@@ -17,6 +17,11 @@ pub struct DecodeStats {
     pub dropped_frames: u64,
     pub damage_reports: u64,
     pub truncated: bool,
+    /// Frames the stream asked to draw past the plausible states (SPEC §5.5), drawn
+    /// clamped into them.
+    pub implausible_frames: u64,
+    /// Recalibrations applied.
+    pub recalibrations: u64,
     pub decode_fps: f64,
     /// FNV-1a of the decoded parameter vectors (f32 LE), hex.
     pub parameter_checksum: String,
@@ -69,6 +74,12 @@ pub fn summary_line(s: &DecodeStats, summary: &DecodeSummary) -> String {
             None => line += ", no face found on the reference",
         }
         line += &format!(", frame {:.2} dB", q.frame_psnr_db);
+    }
+    if summary.implausible_frames > 0 {
+        line += &format!(
+            "; {} frames asked for an implausible face, drawn clamped",
+            summary.implausible_frames
+        );
     }
     if summary.damaged() {
         line += &format!(
