@@ -230,8 +230,10 @@ impl Renderer {
         Ok(())
     }
 
-    /// The skirt's triangles: ring 1 at 30 % beyond the outline (about the mesh's
-    /// centre in the reference) follows the outline's motion by 70 %, ring 2 at 80 %
+    /// The skirt's triangles: ring 1 at 20 % beyond the outline (about the mesh's
+    /// centre in the reference) moves with the outline (the hairline, ears and jaw
+    /// line go with the head: a still portrait moved by a similarity warp decodes at
+    /// its frame 0's face PSNR, where following by 70 % lost 5 dB at CIF), ring 2 at 80 %
     /// stays still; both sit behind the face so the face wins the depth test.
     fn skirt_triangles(&self, vertices: &[Vertex]) -> Vec<[Vertex; 3]> {
         let n = self.outline.len();
@@ -254,7 +256,7 @@ impl Renderer {
                 sy,
             }
         };
-        let inner: Vec<Vertex> = ring.iter().map(|v| expand(v, 0.3, 0.7, 1.01)).collect();
+        let inner: Vec<Vertex> = ring.iter().map(|v| expand(v, 0.2, 1.0, 1.01)).collect();
         let outer: Vec<Vertex> = ring.iter().map(|v| expand(v, 0.8, 0.0, 1.02)).collect();
         let mut tris = Vec::with_capacity(4 * n);
         for k in 0..n {

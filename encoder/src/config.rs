@@ -17,10 +17,6 @@ pub const MAX_BITRATE_BPS: f64 = 100_000.0;
 /// (1200-byte minimum MTU of QUIC, less its headers).
 pub const DEFAULT_MAX_PACKET_BYTES: usize = 1100;
 
-/// Seconds between the drift checks on the face mesh: a mesh run and a fit cost
-/// 15-30 ms, about 20 frames' analysis at QCIF.
-pub const REANCHOR_SECONDS: f64 = 2.0;
-
 /// Everything an [`crate::Encoder`] needs to know before the first frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EncoderConfig {
@@ -83,7 +79,6 @@ impl EncoderConfig {
             reinit: ReinitOptions {
                 // At most one re-fit a second: a face-mesh run is 10-30 ms.
                 min_gap_frames: format.fps_f64().ceil() as u64,
-                reanchor_every_frames: (REANCHOR_SECONDS * format.fps_f64()).ceil() as u64,
                 ..ReinitOptions::default()
             },
             frame_reports: false,

@@ -37,9 +37,9 @@ pub struct FrameReport {
     pub analysis: FrameAnalysis,
     /// The parameter vector sent for this frame, before quantisation.
     pub parameters: Vec<f32>,
-    /// Whether the encoder ran the face mesh on this frame (a calibration, a re-fit
-    /// after a loss or a drift check): tracking-error figures over the other frames
-    /// show the tracker alone.
+    /// Whether the encoder ran the face mesh on this frame (a calibration or a re-fit
+    /// after a loss): tracking-error figures over the other frames show the tracker
+    /// alone.
     pub consulted_mesh: bool,
 }
 
@@ -54,9 +54,6 @@ pub enum Notice {
     FaceFound { input: u64, copies: u64 },
     /// Motion analysis lost the face at this slot.
     TrackingLost { frame: u64, reason: String },
-    /// The drift check found the tracked face `error_percent` % of the eye distance
-    /// off the face mesh's landmarks: tracking restarts from the mesh's fit.
-    Reanchored { frame: u64, error_percent: f64 },
     /// A re-fit after a loss was not good enough to recalibrate on (a turned or
     /// half-visible face): the last good face is held, and the search goes on.
     RefitRejected { frame: u64, reason: String },
@@ -84,14 +81,6 @@ impl std::fmt::Display for Notice {
             Notice::TrackingLost { frame, reason } => {
                 write!(f, "tracking lost at frame {frame}: {reason}")
             }
-            Notice::Reanchored {
-                frame,
-                error_percent,
-            } => write!(
-                f,
-                "re-anchored on the face mesh at frame {frame} (the tracked face was \
-                 {error_percent:.1} % of the eye distance off)"
-            ),
             Notice::RefitRejected { frame, reason } => {
                 write!(f, "no recalibration at frame {frame}: {reason}")
             }
@@ -146,9 +135,7 @@ pub struct Encoder {
     initial: Option<Calibration>,
     /// Slot where the face was lost (until it is found again).
     lost_since: Option<u64>,
-    /// Drift checks run, and slots where the face mesh ran (the first calibration's,
-    /// re-fits, checks).
-    mesh_checks: u64,
+    /// Slots where the face mesh ran (the first calibration's, re-fits).
     mesh_frames: u64,
     /// The loss (its `lost_since`) a rejected re-fit was last reported for.
     rejection_said: Option<u64>,
@@ -177,7 +164,6 @@ impl Encoder {
             keep_reconstructed: false,
             initial: None,
             lost_since: None,
-            mesh_checks: 0,
             mesh_frames: 0,
             rejection_said: None,
             config,
@@ -315,7 +301,6 @@ impl Encoder {
         };
         let mut stats = stream.finish(&mut self.packets)?;
         stats.frames_before_face = self.waited;
-        stats.mesh_checks = self.mesh_checks;
         stats.mesh_frames = self.mesh_frames;
         self.move_packets();
         self.finished = Some(stats.clone());
@@ -330,7 +315,6 @@ impl Encoder {
         self.stream.as_ref().map(|s| {
             let mut stats = s.stats();
             stats.frames_before_face = self.waited;
-            stats.mesh_checks = self.mesh_checks;
             stats.mesh_frames = self.mesh_frames;
             stats
         })
@@ -499,17 +483,6 @@ impl Encoder {
             return Ok(());
         };
         let (analysis, parameters) = stream.push(frame, seen.as_ref(), &mut self.packets)?;
-        let every = self.machine.options.reanchor_every_frames;
-        if every > 0
-            && slot > 0
-            && slot % every == 0
-            && analysis.event.is_none()
-            && !self.machine.needs_calibration()
-            && (self.calibrator.is_some() || self.config.calibration.is_none())
-        {
-            self.check_drift(frame, slot, &analysis.state)?;
-            consulted_mesh = true;
-        }
         if consulted_mesh {
             self.mesh_frames += 1;
         }
@@ -622,64 +595,6 @@ impl Encoder {
                 }));
         }
         Ok(seen)
-    }
-
-    /// The drift check: the face mesh on the frame just analysed; when the tracked
-    /// state is further from its landmarks than the options allow and the mesh's fit is
-    /// good and closer, tracking restarts from the fit at the next frame.
-    fn check_drift(
-        &mut self,
-        frame: &Frame,
-        slot: u64,
-        tracked: &candide::FaceState,
-    ) -> Result<(), EncoderError> {
-        let Some(camera) = self.stream.as_ref().map(|s| *s.camera()) else {
-            return Ok(());
-        };
-        self.mesh_checks += 1;
-        let calibrator = self.calibrator()?;
-        let Some(fit) = calibrator.calibrate(frame)? else {
-            return Ok(());
-        };
-        let Some(landmarks) = calibrator.landmarks().map(<[_]>::to_vec) else {
-            return Ok(());
-        };
-        if !same_camera(&fit.camera, &camera) {
-            return Ok(());
-        }
-        // Landmarks that are no face to measure against (a tiny IOD) tell nothing.
-        let Ok(error) =
-            crate::calibration::mapping_error(&self.model, &camera, tracked, &landmarks)
-        else {
-            return Ok(());
-        };
-        let options = self.machine.options;
-        if error.mean_percent <= options.reanchor_error_percent
-            || fit.quality.error.mean_percent >= error.mean_percent
-        {
-            return Ok(());
-        }
-        let visible = match fit.project(&self.model) {
-            Ok(points) => crate::analysis::visible_fraction(
-                &points,
-                &self.model.used_vertices,
-                frame.width(),
-                frame.height(),
-            ),
-            Err(_) => 0.0,
-        };
-        if options.refit_rejection(&fit, visible).is_some() {
-            return Ok(());
-        }
-        if let Some(stream) = &mut self.stream {
-            stream.reanchor(&fit.state);
-        }
-        self.outputs
-            .push_back(EncoderOutput::Notice(Notice::Reanchored {
-                frame: slot,
-                error_percent: error.mean_percent,
-            }));
-        Ok(())
     }
 
     fn move_packets(&mut self) {

@@ -57,17 +57,11 @@ pub struct EncodeStats {
     /// Re-fits after a loss (with a Recalibration packet and a texture, or, keeping the
     /// texture, with nothing sent).
     pub recalibrations: u64,
-    /// Face-mesh runs while tracking (the drift check), and how many of
-    /// them re-anchored the tracker on the mesh's fit.
-    #[serde(default)]
-    pub mesh_checks: u64,
-    #[serde(default)]
-    pub reanchors: u64,
     /// Frames lost by analysis that show the face mesh's fit of the frame instead of the
     /// last good face (a face seen but turned or half out of the frame).
     #[serde(default)]
     pub mesh_shown_frames: u64,
-    /// Frame slots where the encoder ran the face mesh (calibration, re-fits, checks).
+    /// Frame slots where the encoder ran the face mesh (calibration, re-fits).
     #[serde(default)]
     pub mesh_frames: u64,
     /// Recalibrations that sent a new reference texture.

@@ -150,7 +150,6 @@ pub(crate) struct Stream {
     stream_bytes: u64,
     lost_frames: u64,
     recalibrations: u64,
-    reanchors: u64,
     mesh_shown_frames: u64,
     recalibration_textures: u64,
     missing_frames: u64,
@@ -236,7 +235,6 @@ impl Stream {
             stream_bytes: SIGNATURE_LEN as u64,
             lost_frames: 0,
             recalibrations: 0,
-            reanchors: 0,
             mesh_shown_frames: 0,
             recalibration_textures: 0,
             missing_frames: 0,
@@ -456,20 +454,6 @@ impl Stream {
         Some(TrackingEvent::Implausible { what })
     }
 
-    /// Tracking restarts from `fit` (a face-mesh fit of the frame just pushed) at the
-    /// stream's shape and scale: nothing is sent for it.
-    pub(crate) fn reanchor(&mut self, fit: &FaceState) {
-        let coded = coded_state(&self.model, fit, &self.config.units);
-        let coded = self.with_stream_geometry(&coded);
-        self.estimator.set_state(coded);
-        self.reanchors += 1;
-    }
-
-    /// The stream's camera.
-    pub(crate) fn camera(&self) -> &Camera {
-        &self.camera
-    }
-
     /// Whether a new texture now would be a recovery texture (SPEC §6.1: the face lost
     /// for over a second, none in the last 10 s), counted apart from the windows.
     pub(crate) fn recovery_texture_allowed(&self, lost_frames: u64) -> bool {
@@ -668,8 +652,6 @@ impl Stream {
             recovery_texture_bytes: self.recovery_texture_bytes,
             tracking_loss_frames: self.lost_frames,
             recalibrations: self.recalibrations,
-            mesh_checks: 0,
-            reanchors: self.reanchors,
             mesh_shown_frames: self.mesh_shown_frames,
             mesh_frames: 0,
             recalibration_textures: self.recalibration_textures,

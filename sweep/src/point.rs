@@ -143,6 +143,9 @@ pub fn facecodec(
     config.frame_count = Some(original.frames.len() as u64);
     // As `encode` does for a file: the frames before the first face are sent as copies.
     config.backfill_before_face = true;
+    // The reports say on which frames the encoder ran the face mesh.
+    config.frame_reports = true;
+    let mut consulted = vec![false; original.frames.len()];
     let mut stream = facecodec_protocol::signature().to_vec();
     let start = Instant::now();
     let mut encoder = Encoder::new(model.clone(), config)?;
@@ -152,15 +155,13 @@ pub fn facecodec(
         }
         encoder.send_frame(frame.clone())?;
         while let Some(out) = encoder.receive() {
-            if let EncoderOutput::Packet(p) = out {
-                stream.extend_from_slice(&p.data);
-            }
+            take(out, &mut stream, &mut consulted);
         }
         progress.advance(1);
     }
     let stats = encoder.flush()?;
-    while let Some(p) = encoder.receive_packet() {
-        stream.extend_from_slice(&p.data);
+    while let Some(out) = encoder.receive() {
+        take(out, &mut stream, &mut consulted);
     }
     let encode_time = start.elapsed();
 
@@ -205,6 +206,12 @@ pub fn facecodec(
     let measured = measure.finish()?;
     let frames = original.frames.len();
     let tracked = TrackingSummary::of(&tracking);
+    let tracker_only: Vec<Option<f64>> = tracking
+        .iter()
+        .zip(&consulted)
+        .map(|(t, &c)| if c { None } else { *t })
+        .collect();
+    let tracker_only = TrackingSummary::of(&tracker_only);
     let row = Row {
         sequence: original.name.clone(),
         codec: FACECODEC.into(),
@@ -223,9 +230,27 @@ pub fn facecodec(
         tracking_error_p95_pct: tracked.map(|t| t.p95),
         tracking_error_max_pct: tracked.map(|t| t.max),
         tracking_error_worst_frame: tracked.map(|t| t.worst_frame),
+        tracking_error_tracker_only_median_pct: tracker_only.map(|t| t.median),
+        tracking_error_tracker_only_p95_pct: tracker_only.map(|t| t.p95),
+        tracking_error_tracker_only_max_pct: tracker_only.map(|t| t.max),
+        mesh_frames: Some(consulted.iter().filter(|&&c| c).count() as u64),
         ..Row::default()
     };
     Ok(measured.into_result(row, tracking))
+}
+
+/// One encoder output: a packet joins the stream, a report says whether the face mesh
+/// ran on its frame.
+fn take(out: EncoderOutput, stream: &mut Vec<u8>, consulted: &mut [bool]) {
+    match out {
+        EncoderOutput::Packet(p) => stream.extend_from_slice(&p.data),
+        EncoderOutput::Report(r) => {
+            if let Some(c) = consulted.get_mut(r.frame as usize) {
+                *c = r.consulted_mesh;
+            }
+        }
+        EncoderOutput::Notice(_) => {}
+    }
 }
 
 /// Median, 95th percentile and largest of the per-frame tracking errors.

@@ -53,6 +53,13 @@ pub struct Row {
     pub tracking_error_p95_pct: Option<f64>,
     pub tracking_error_max_pct: Option<f64>,
     pub tracking_error_worst_frame: Option<u64>,
+    /// The same figures over only the frames on which the encoder did not run the face
+    /// mesh (no calibration or re-fit there): the tracker on its own.
+    pub tracking_error_tracker_only_median_pct: Option<f64>,
+    pub tracking_error_tracker_only_p95_pct: Option<f64>,
+    pub tracking_error_tracker_only_max_pct: Option<f64>,
+    /// Frames on which the encoder ran the face mesh.
+    pub mesh_frames: Option<u64>,
     /// Why there are no figures; empty when there are.
     pub error: String,
 }
@@ -139,6 +146,10 @@ pub fn header() -> Vec<&'static str> {
         "tracking_error_p95_pct",
         "tracking_error_max_pct",
         "tracking_error_worst_frame",
+        "tracking_error_tracker_only_median_pct",
+        "tracking_error_tracker_only_p95_pct",
+        "tracking_error_tracker_only_max_pct",
+        "mesh_frames",
         "error",
     ]
 }

@@ -136,7 +136,9 @@ fn sweep_of_the_committed_clip_matches_the_libraries_and_writes_its_pictures() {
          after_startup_bps,startup_bytes,face_psnr_db,face_psnr_pooled_db,frame_psnr_db,\
          face_frames,frames_below_15_db,encode_fps,decode_fps,windows_over,\
          tracking_error_median_pct,tracking_error_p95_pct,tracking_error_max_pct,\
-         tracking_error_worst_frame,error"
+         tracking_error_worst_frame,tracking_error_tracker_only_median_pct,\
+         tracking_error_tracker_only_p95_pct,tracking_error_tracker_only_max_pct,\
+         mesh_frames,error"
     );
     let rows = read_csv(&out.join("sweep.csv")).unwrap();
     // In the order asked: the clip at 300 and 1000 bit/s, then the missing sequence.

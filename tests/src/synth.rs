@@ -102,21 +102,7 @@ impl Portrait {
 }
 
 fn sample_rgb(img: &image::RgbImage, x: f64, y: f64) -> image::Rgb<u8> {
-    let (w, h) = (img.width() as f64, img.height() as f64);
-    let x = x.clamp(0.0, w - 1.0);
-    let y = y.clamp(0.0, h - 1.0);
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let (x1, y1) = ((x0 + 1.0).min(w - 1.0), (y0 + 1.0).min(h - 1.0));
-    let p = |xx: f64, yy: f64| img.get_pixel(xx as u32, yy as u32).0.map(|c| c as f64);
-    let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
-    let mut out = [0u8; 3];
-    for i in 0..3 {
-        let top = a[i] + (b[i] - a[i]) * fx;
-        let bottom = c[i] + (d[i] - c[i]) * fx;
-        out[i] = (top + (bottom - top) * fy).round().clamp(0.0, 255.0) as u8;
-    }
-    image::Rgb(out)
+    image::Rgb(sample_rgb_f(img, x, y).map(|v| v.round().clamp(0.0, 255.0) as u8))
 }
 
 /// A generated sequence: frames and their exact truth.
@@ -157,4 +143,122 @@ pub fn generate(
         &states,
     );
     Ok(SyntheticSequence { frames, truth })
+}
+
+/// The similarity warp of one frame: rotation (radians, about the frame centre), shift
+/// (pixels) and scale of the picture.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Similarity {
+    pub rotation: f64,
+    pub shift: (f64, f64),
+    pub scale: f64,
+}
+
+/// A still portrait moved by a smooth similarity warp (no expression, no 3-D turn):
+/// in-plane rotation within ±`max_rotation_deg`, shifts up to 12 % of the width and 8 %
+/// of the height, scale 0.9-1.1, each a smooth curve (two sinusoids of random phase)
+/// that starts at rest (frame 0 is the unwarped crop) and reaches one end of its range. What a tracker must follow exactly:
+/// the face only rotates, moves and changes size. Rendered at 4× and box-filtered.
+pub fn similarity_sequence(
+    width: usize,
+    height: usize,
+    frames: usize,
+    seed: u64,
+    max_rotation_deg: f64,
+) -> Result<(Vec<Frame>, Vec<Similarity>), ToolError> {
+    if width < 16 || height < 16 || width > 4096 || height > 4096 {
+        return Err(ToolError::Usage(format!(
+            "frame size {width}x{height} out of range (16..4096)"
+        )));
+    }
+    let portrait = image::load_from_memory(PORTRAIT_PNG)?.to_rgb8();
+    let mut rng = candide::synthetic::SplitMix64::new(seed);
+    // Per parameter: two periods over the clip (1.3 and 0.55 cycles), random phases;
+    // sin(φ + ωt) − sin φ is 0 at t = 0, and the amplitude keeps the sum in range.
+    // Per parameter: two periods over the clip (1.3 and 0.55 cycles) of random phases,
+    // sin(φ + ωt) − sin φ so that frame 0 is at rest, scaled so that the clip reaches
+    // one end of the range exactly.
+    let n = frames.max(2) - 1;
+    let mut curve = || {
+        let phases = [rng.uniform(), rng.uniform()].map(|u| u * std::f64::consts::TAU);
+        let raw = |t: f64| {
+            let a = (phases[0] + 1.3 * std::f64::consts::TAU * t).sin() - phases[0].sin();
+            let b = (phases[1] + 0.55 * std::f64::consts::TAU * t).sin() - phases[1].sin();
+            0.6 * a + 0.4 * b
+        };
+        let values: Vec<f64> = (0..frames).map(|f| raw(f as f64 / n as f64)).collect();
+        let peak = values.iter().fold(1e-9f64, |m, v| m.max(v.abs()));
+        values
+            .into_iter()
+            .map(move |v| v / peak)
+            .collect::<Vec<f64>>()
+    };
+    let (rotation, shift_x, shift_y, scale) = (curve(), curve(), curve(), curve());
+    let (w, h) = (width as f64, height as f64);
+    let warps: Vec<Similarity> = (0..frames)
+        .map(|f| Similarity {
+            rotation: max_rotation_deg.to_radians() * rotation[f],
+            shift: (0.12 * w * shift_x[f], 0.08 * h * shift_y[f]),
+            scale: 1.0 + 0.1 * scale[f],
+        })
+        .collect();
+    let (left, top, crop_w) = CROP;
+    let k = crop_w / w;
+    let ss = 4usize;
+    let centre = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
+    let mut out = Vec::with_capacity(frames);
+    for warp in &warps {
+        let (sin, cos) = warp.rotation.sin_cos();
+        let mut rgb = image::RgbImage::new(width as u32, height as u32);
+        for y in 0..height {
+            for x in 0..width {
+                let mut sum = [0.0f64; 3];
+                for sy in 0..ss {
+                    for sx in 0..ss {
+                        // Output point → unwarped output point → portrait point.
+                        let px = x as f64 - 0.5 + (sx as f64 + 0.5) / ss as f64;
+                        let py = y as f64 - 0.5 + (sy as f64 + 0.5) / ss as f64;
+                        let (dx, dy) = (px - centre.0 - warp.shift.0, py - centre.1 - warp.shift.1);
+                        let ux = (cos * dx + sin * dy) / warp.scale + centre.0;
+                        let uy = (-sin * dx + cos * dy) / warp.scale + centre.1;
+                        let p = sample_rgb_f(
+                            &portrait,
+                            left + (ux + 0.5) * k - 0.5,
+                            top + (uy + 0.5) * k - 0.5,
+                        );
+                        for i in 0..3 {
+                            sum[i] += p[i];
+                        }
+                    }
+                }
+                let n = (ss * ss) as f64;
+                rgb.put_pixel(
+                    x as u32,
+                    y as u32,
+                    image::Rgb(sum.map(|v| (v / n).round().clamp(0.0, 255.0) as u8)),
+                );
+            }
+        }
+        out.push(facecodec_video::rgb::from_rgb(&rgb));
+    }
+    Ok((out, warps))
+}
+
+/// Bilinear RGB at a point of `img` (edges clamped), unrounded.
+fn sample_rgb_f(img: &image::RgbImage, x: f64, y: f64) -> [f64; 3] {
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let x = x.clamp(0.0, w - 1.0);
+    let y = y.clamp(0.0, h - 1.0);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let (x1, y1) = ((x0 + 1.0).min(w - 1.0), (y0 + 1.0).min(h - 1.0));
+    let p = |xx: f64, yy: f64| img.get_pixel(xx as u32, yy as u32).0.map(|c| c as f64);
+    let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
+    let mut out = [0.0; 3];
+    for i in 0..3 {
+        let top = a[i] + (b[i] - a[i]) * fx;
+        let bottom = c[i] + (d[i] - c[i]) * fx;
+        out[i] = top + (bottom - top) * fy;
+    }
+    out
 }

@@ -38,14 +38,6 @@ pub struct ReinitOptions {
     /// re-fit keeps the old texture. False: whenever the pose moved away (a texture then
     /// counts in the 10-s windows and can break them).
     pub texture_only_for_recovery: bool,
-    /// While tracking, every this many frames the face mesh is run on the frame and the
-    /// tracked state measured against its landmarks (0: never; the encoder sets it from
-    /// the frame rate).
-    pub reanchor_every_frames: u64,
-    /// … and when the tracked state is further than this from the landmarks (mean, % of
-    /// the inter-ocular distance) and the mesh's fit is good and closer, tracking
-    /// restarts from the fit (re-anchoring: no drift).
-    pub reanchor_error_percent: f64,
 }
 
 impl Default for ReinitOptions {
@@ -60,8 +52,6 @@ impl Default for ReinitOptions {
             max_refit_error_percent: 5.0,
             min_refit_visible: 0.95,
             texture_only_for_recovery: true,
-            reanchor_every_frames: 0,
-            reanchor_error_percent: 6.0,
         }
     }
 }

@@ -128,12 +128,6 @@ pub trait Calibrator {
 
     /// Forget any tracking state, so that the next call searches the whole frame.
     fn reset(&mut self) {}
-
-    /// The landmarks the last call that found a face fitted (468 face-mesh points), if
-    /// the calibrator has any: what re-anchoring measures the tracker against.
-    fn landmarks(&self) -> Option<&[DVec3]> {
-        None
-    }
 }
 
 /// Options of [`MeshCalibrator`].
@@ -281,9 +275,5 @@ impl Calibrator for MeshCalibrator {
 
     fn reset(&mut self) {
         self.tracker.reset();
-    }
-
-    fn landmarks(&self) -> Option<&[DVec3]> {
-        self.last.as_ref().map(|o| o.landmarks.as_slice())
     }
 }

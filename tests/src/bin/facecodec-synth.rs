@@ -3,7 +3,7 @@
 use candide::synthetic::{render_sequence, trajectory, GroundTruth, SyntheticConfig};
 use candide::{Auv, Model, ShapedFace};
 use clap::Parser;
-use facecodec_tests::synth::Portrait;
+use facecodec_tests::synth::{similarity_sequence, Portrait};
 use facecodec_tests::ToolError;
 use facecodec_video::draw::{contact_sheet, mesh_overlay, upscale};
 use facecodec_video::rgb::to_rgb;
@@ -15,8 +15,13 @@ use std::path::PathBuf;
 /// it, along a smooth random trajectory of head pose and animation units, and write
 /// the frames (y4m) and the exact per-frame parameters (JSON).
 ///
-/// Example:
+/// With --similarity, the portrait itself moves instead, by a smooth similarity warp
+/// (in-plane rotation, shift, scale: no expression, no 3-D turn); the JSON holds each
+/// frame's warp.
+///
+/// Examples:
 ///   facecodec-synth --size qcif --frames 90 --seed 1 -o synth_qcif.y4m --truth synth_qcif.json --sheet sheet.png
+///   facecodec-synth --similarity --size cif --frames 150 -o still_cif.y4m
 #[derive(Parser, Debug)]
 #[command(version, verbatim_doc_comment)]
 struct Args {
@@ -38,9 +43,14 @@ struct Args {
     /// Contact sheet PNG of the first, middle and last frames, with and without the mesh.
     #[arg(long)]
     sheet: Option<PathBuf>,
-    /// Largest rotation about each axis, degrees.
-    #[arg(long, default_value_t = 20.0)]
-    max_rotation: f64,
+    /// Largest rotation about each axis, degrees (default 20; with --similarity, the
+    /// in-plane rotation, default 15).
+    #[arg(long)]
+    max_rotation: Option<f64>,
+    /// Move the still portrait by a similarity warp: rotation within ±max-rotation,
+    /// shifts up to 12 % of the width and 8 % of the height, scale 0.9-1.1.
+    #[arg(long)]
+    similarity: bool,
     /// Largest AU activation (each AU sweeps 0..this).
     #[arg(long, default_value_t = 0.8)]
     max_au: f64,
@@ -64,12 +74,15 @@ fn run(args: Args) -> Result<(), ToolError> {
     if args.frames == 0 {
         return Err(ToolError::Usage("--frames must be at least 1".into()));
     }
+    if args.similarity {
+        return similarity(&args, width, height);
+    }
     let model = Model::candide3();
     let config = SyntheticConfig {
         frames: args.frames,
         seed: args.seed,
         supersample: args.supersample.clamp(1, 8),
-        max_rotation_deg: args.max_rotation,
+        max_rotation_deg: args.max_rotation.unwrap_or(20.0),
         units: Auv::TRACKED.to_vec(),
         max_au: args.max_au,
         keyframe_interval: args.keyframe_interval.max(1),
@@ -145,6 +158,40 @@ fn run(args: Args) -> Result<(), ToolError> {
     }
     eprintln!(
         "wrote {} frames {width}x{height} to {} and the truth to {}",
+        args.frames,
+        args.output.display(),
+        truth_path.display()
+    );
+    Ok(())
+}
+
+/// `--similarity`: the warped still and each frame's warp.
+fn similarity(args: &Args, width: usize, height: usize) -> Result<(), ToolError> {
+    let (frames, warps) = similarity_sequence(
+        width,
+        height,
+        args.frames,
+        args.seed,
+        args.max_rotation.unwrap_or(15.0),
+    )?;
+    let format = VideoFormat::new(width, height, (30, 1));
+    let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(std::fs::File::create(&args.output)?)
+    };
+    let mut y4m = Y4mSink::new(BufWriter::new(sink), &format)?;
+    for (index, frame) in frames.iter().enumerate() {
+        y4m.write_frame(index as u64, frame)?;
+    }
+    y4m.flush()?;
+    let truth_path = args
+        .truth
+        .clone()
+        .unwrap_or_else(|| args.output.with_extension("json"));
+    std::fs::write(&truth_path, serde_json::to_vec_pretty(&warps)?)?;
+    eprintln!(
+        "wrote {} similarity-warped frames {width}x{height} to {} and the warps to {}",
         args.frames,
         args.output.display(),
         truth_path.display()
