@@ -83,6 +83,8 @@ pub enum Notice {
     Dropped { first: u64, count: u64 },
     /// A new calibration applies from this frame.
     Recalibrated { frame: u64 },
+    /// A new reference texture, taken at this frame's state, applies from here.
+    NewReference { frame: u64 },
     /// The stream asked for a state clearly outside the plausible ones (SPEC §5.5): it
     /// was drawn clamped into them (said once; the count is in the summary).
     Implausible { frame: u64 },
@@ -133,6 +135,9 @@ impl std::fmt::Display for Notice {
                 )
             }
             Notice::Recalibrated { frame } => write!(f, "recalibration at frame {frame}"),
+            Notice::NewReference { frame } => {
+                write!(f, "new reference texture at frame {frame}")
+            }
             Notice::Implausible { frame } => write!(
                 f,
                 "frame {frame} asks for an implausible face (pose, size or AU values past \
@@ -204,6 +209,8 @@ pub struct DecodeSummary {
     pub recalibrations: u64,
     /// Frames whose values were clamped into the plausible states before drawing.
     pub implausible_frames: u64,
+    /// Reference textures taken at a frame's state (codec 2) applied.
+    pub new_references: u64,
     pub truncated: bool,
 }
 
@@ -242,6 +249,8 @@ pub struct Decoder {
     next_index: u64,
     last: Option<DecodedFrame>,
     warned_no_texture: bool,
+    /// A texture taken at a frame not yet shown (codec 2), bound when it comes.
+    texture_at: Option<(u64, Frame)>,
     pending: VecDeque<Output>,
     fill: Option<Fill>,
     /// A frame event waiting for its fill to be output first.
@@ -288,6 +297,7 @@ impl Decoder {
             next_index: 0,
             last: None,
             warned_no_texture: false,
+            texture_at: None,
             pending: VecDeque::new(),
             fill: None,
             after_fill: None,
@@ -445,6 +455,7 @@ impl Decoder {
             Notice::Damaged(_) => s.damage_reports = s.damage_reports.saturating_add(1),
             Notice::Recalibrated { .. } => s.recalibrations = s.recalibrations.saturating_add(1),
             Notice::Truncated { .. } => self.summary.truncated = true,
+            Notice::NewReference { .. } => s.new_references = s.new_references.saturating_add(1),
             Notice::NoTexture { .. } | Notice::Implausible { .. } => {}
         }
         self.pending.push_back(Output::Notice(n));
@@ -453,7 +464,12 @@ impl Decoder {
     fn event(&mut self, event: StreamEvent) -> Result<()> {
         match event {
             StreamEvent::Header(h) => self.set_header(*h)?,
-            StreamEvent::Texture { frame, .. } => {
+            StreamEvent::Texture {
+                frame,
+                frame_index,
+                at_frame: false,
+            } => {
+                let _ = frame_index; // the texture's source frame: informative
                 if let Some(s) = &mut self.synth {
                     // A texture of another size is damage, not a reason to stop.
                     match s.set_texture(frame) {
@@ -462,6 +478,23 @@ impl Decoder {
                     }
                 }
             }
+            // Taken at the decoded state of its frame (SPEC §4.2, codec 2): bound now if
+            // that frame is the last one out, else when it comes.
+            StreamEvent::Texture {
+                frame,
+                frame_index,
+                at_frame: true,
+            } => match self.last.as_ref().map(|l| (l.index, l.values.clone())) {
+                Some((index, values)) if index == frame_index => {
+                    self.bind_texture(frame, &values, frame_index)
+                }
+                _ if frame_index >= self.next_index => {
+                    self.texture_at = Some((frame_index, frame));
+                }
+                _ => self.notice(Notice::Damaged(format!(
+                    "a texture taken at frame {frame_index}, which was not shown: ignored"
+                ))),
+            },
             StreamEvent::Parameters(p) => self.parameters(p)?,
             StreamEvent::Damaged(e) => match e {
                 ProtocolError::BadMagic(m) => return Err(DecodeError::NotAStream(m)),
@@ -569,8 +602,25 @@ impl Decoder {
         if index < self.next_index {
             return;
         }
-        let Some(synth) = &mut self.synth else {
+        if self.synth.is_none() {
             return; // the protocol delivers no frame before a header
+        }
+        match self.texture_at.as_ref().map(|(at, _)| *at) {
+            Some(at) if at == index => {
+                if let Some((at, texture)) = self.texture_at.take() {
+                    self.bind_texture(texture, &values, at);
+                }
+            }
+            Some(at) if at < index => {
+                self.texture_at = None;
+                self.notice(Notice::Damaged(format!(
+                    "a texture taken at frame {at}, which was not shown: ignored"
+                )));
+            }
+            _ => {}
+        }
+        let Some(synth) = &mut self.synth else {
+            return;
         };
         let no_texture = !synth.has_texture();
         let implausible = synth.plausibility().clearly_outside(&values);
@@ -611,6 +661,22 @@ impl Decoder {
         };
         self.emit(f.clone());
         self.pending.push_back(Output::Frame(f));
+    }
+
+    /// A texture taken at the decoded state `values` of frame `index` becomes the
+    /// reference (SPEC §4.2, codec 2).
+    fn bind_texture(&mut self, texture: Frame, values: &[f32], index: u64) {
+        let Some(s) = &mut self.synth else {
+            return;
+        };
+        let state = s.drawn_state(values);
+        match s.set_reference(texture, &state) {
+            Ok(()) => {
+                self.summary.texture = true;
+                self.notice(Notice::NewReference { frame: index });
+            }
+            Err(e) => self.notice(Notice::Damaged(e.to_string())),
+        }
     }
 
     fn emit(&mut self, frame: DecodedFrame) {

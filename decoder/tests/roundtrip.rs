@@ -95,6 +95,13 @@ fn decoded_frames_follow_the_face_better_than_the_reference_frame() {
 /// triggers): the encoder's state machine decides whether frame 15 becomes a new
 /// reference texture (`options`), and the decoder follows.
 fn encode_with_recalibration(options: ReinitOptions) -> (Encoded, Vec<EncoderNotice>) {
+    encode_with_recalibration_at(options, 1000.0)
+}
+
+fn encode_with_recalibration_at(
+    options: ReinitOptions,
+    bitrate_bps: f64,
+) -> (Encoded, Vec<EncoderNotice>) {
     let model = Model::candide3();
     let frames = clip_frames();
     let cal = Calibration::read(&fixture(CLIP_CALIBRATION), &model).unwrap();
@@ -102,6 +109,7 @@ fn encode_with_recalibration(options: ReinitOptions) -> (Encoded, Vec<EncoderNot
     let mut config = EncoderConfig::new(format);
     config.calibration = Some(cal);
     config.frame_count = Some(30);
+    config.bitrate_bps = bitrate_bps;
     config.reinit = ReinitOptions {
         min_gap_frames: 1,
         ..options
@@ -146,7 +154,8 @@ fn encode_with_recalibration(options: ReinitOptions) -> (Encoded, Vec<EncoderNot
 }
 
 /// Frame 15 becomes the new reference with its own fit (the options make any pose
-/// change need a new texture); the decoder switches texture and geometry there.
+/// change need a new texture); the decoder switches texture there, at the frame's
+/// decoded state.
 #[test]
 fn recalibration_switches_texture_and_geometry() {
     use facecodec_decoder::Notice;
@@ -186,11 +195,21 @@ fn recalibration_switches_texture_and_geometry() {
     let d = decode_bytes(&encoded.bytes, 1000);
     assert!(d.fatal.is_none(), "{:?}", d.fatal);
     assert_eq!(d.frames.len(), 30);
+    // No Recalibration packet: the texture is taken at frame 15's decoded state (a
+    // Refresh), SPEC §4.2 codec 2.
     assert!(
-        d.notices.contains(&Notice::Recalibrated { frame: 15 }),
+        d.notices.contains(&Notice::NewReference { frame: 15 }),
         "{:?}",
         d.notices
     );
+    assert!(!encoded
+        .packets
+        .iter()
+        .any(|p| p.kind == PacketKind::Recalibration));
+    assert!(encoded
+        .packets
+        .iter()
+        .any(|p| p.kind == PacketKind::Refresh));
     assert_eq!(encoded.reconstructed.len(), 30);
     for ((n, r), v) in encoded.reconstructed.iter().zip(&d.values) {
         assert_eq!(r, v, "frame {n}");
@@ -202,6 +221,62 @@ fn recalibration_switches_texture_and_geometry() {
         p15 > 28.0 && p15 > p14 + 2.0,
         "frame 15: {p15:.2} dB (frame 14: {p14:.2})"
     );
+}
+
+/// A new reference at 300 bit/s costs its texture (counted apart when it is a recovery
+/// texture; here a requested one) and one Refresh of its frame: well under a second of
+/// the budget, where the Recalibration packet it replaces (raw binary32 state and shape)
+/// was over 3 s of it and broke the 2-s window of parameter packets.
+#[test]
+fn a_new_reference_at_300_bits_costs_a_refresh_and_keeps_the_window() {
+    use facecodec_protocol::{Packet, Recalibration};
+    let always_texture = ReinitOptions {
+        max_rotation_deg: 0.0,
+        max_shift: 0.0,
+        max_scale_change: 0.0,
+        texture_only_for_recovery: false,
+        ..ReinitOptions::default()
+    };
+    let (encoded, notices) = encode_with_recalibration_at(always_texture, 300.0);
+    assert!(
+        notices.contains(&EncoderNotice::Recalibrated {
+            frame: 15,
+            new_texture: true
+        }),
+        "{notices:?}"
+    );
+    let stats = &encoded.stats;
+    assert_eq!(stats.window_violations, 0, "{stats:?}");
+    let refresh = encoded
+        .packets
+        .iter()
+        .find(|p| p.kind == PacketKind::Refresh && p.frame == 15)
+        .expect("the new reference's frame is a Refresh");
+    let bits = refresh.data.len() as f64 * 8.0;
+    let Packet::Refresh(r) = &refresh.packet else {
+        panic!("not a Refresh");
+    };
+    let raw = Packet::Recalibration(Recalibration {
+        frame_index: 15,
+        texture_follows: true,
+        model_scale: 100.0,
+        shape: vec![0.0; 14],
+        state: vec![0.0; r.levels.len()],
+    })
+    .to_bytes()
+    .unwrap()
+    .len() as f64
+        * 8.0;
+    // Two thirds of a second at most (measured: 168 bits, 0.56 s); the Recalibration
+    // packet alone is over 3 s.
+    assert!(bits <= 200.0, "{bits} bits for the new reference");
+    assert!(raw > 3.0 * 300.0, "a Recalibration: {raw} bits");
+    eprintln!("new reference: {bits} bits; a Recalibration: {raw} bits");
+    let d = decode_bytes(&encoded.bytes, 1000);
+    assert_eq!(d.frames.len(), 30);
+    assert!(d
+        .notices
+        .contains(&facecodec_decoder::Notice::NewReference { frame: 15 }));
 }
 
 /// A re-fit close to the reference pose keeps the reference texture and the stream's
@@ -323,4 +398,44 @@ fn packets_one_by_one_with_some_lost() {
     assert!(d.fatal.is_none(), "{:?}", d.fatal);
     assert_eq!(d.frames.len(), 30);
     assert!(d.notices.iter().any(|n| matches!(n, Notice::Damaged(_))));
+}
+
+/// A texture packet of a codec this decoder does not know (a later minor version)
+/// is skipped with a notice: the frames are exactly those of the stream without it
+/// (the old reference stays warped), as SPEC §2 promises.
+#[test]
+fn a_texture_of_an_unknown_codec_is_skipped_and_the_warp_goes_on() {
+    use facecodec_protocol::{Packet, ReferenceTexture, StreamWriter};
+    let encoded = encode_clip(1000.0);
+    let mut with = facecodec_protocol::signature().to_vec();
+    let mut inserted = false;
+    for p in &encoded.packets {
+        with.extend(&p.data);
+        if !inserted && p.kind == PacketKind::Parameters {
+            let mut bytes = Vec::new();
+            let texture = Packet::ReferenceTexture(ReferenceTexture {
+                codec: 77,
+                frame_index: p.frame,
+                data: vec![1, 2, 3, 4, 5],
+            });
+            StreamWriter::new()
+                .write_into(&texture, &mut bytes)
+                .unwrap();
+            // The writer starts with the signature: only the packet is inserted.
+            with.extend(&bytes[facecodec_protocol::SIGNATURE_LEN..]);
+            inserted = true;
+        }
+    }
+    assert!(inserted);
+    let plain = decode_bytes(&encoded.bytes, 1000);
+    let d = decode_bytes(&with, 1000);
+    assert_eq!(d.frames.len(), plain.frames.len());
+    assert!(d.frames == plain.frames, "the warp changed");
+    assert!(
+        d.notices
+            .iter()
+            .any(|n| matches!(n, facecodec_decoder::Notice::Damaged(m) if m.contains("unknown texture codec 77"))),
+        "{:?}",
+        d.notices
+    );
 }

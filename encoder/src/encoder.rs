@@ -579,13 +579,7 @@ impl Encoder {
         {
             self.lost_since = None;
             if let Some(stream) = &mut self.stream {
-                stream.recalibrate(
-                    frame,
-                    &calibration.state,
-                    needs_texture,
-                    lost_frames,
-                    &mut self.packets,
-                )?;
+                stream.recalibrate(&calibration.state, needs_texture, lost_frames)?;
             }
             self.move_packets();
             self.outputs

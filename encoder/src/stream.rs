@@ -84,6 +84,14 @@ const MAX_SIZE_STEP: f64 = 1.25;
 /// Most the face moves between two frames, as a fraction of the frame width.
 const MAX_SHIFT_PER_FRAME: f64 = 0.25;
 
+/// A re-fit after a loss that brings a new reference texture: its state (at the
+/// stream's shape and scale) and whether the texture is a recovery texture (SPEC §6.1).
+#[derive(Debug, Clone)]
+struct PendingReference {
+    fit: FaceState,
+    recovery: bool,
+}
+
 /// The largest sum of bits over any window of `window` consecutive frame slots.
 #[derive(Debug, Clone)]
 struct WindowMeter {
@@ -168,6 +176,8 @@ pub(crate) struct Stream {
     previous_good: bool,
     /// SPEC §5.5's bounds for the current base state.
     bounds: Plausibility,
+    /// A new reference texture to send with the next frame.
+    pending_reference: Option<PendingReference>,
     reconstructed: Vec<(u64, Vec<f32>)>,
     keep_reconstructed: bool,
     finished: Option<EncodeStats>,
@@ -213,6 +223,7 @@ impl Stream {
             last_parameters: header.base.clone(),
             last_good: header.base.clone(),
             previous_good: true,
+            pending_reference: None,
             bounds: Plausibility::new(
                 &camera,
                 config.format.width,
@@ -253,7 +264,7 @@ impl Stream {
         };
         let n = stream.emit(Packet::Header(Box::new(header)), out)?;
         stream.header_bytes += n;
-        stream.texture_bytes = stream.write_texture(reference, false, out)?;
+        stream.texture_bytes = stream.write_texture(reference, false, false, out)?;
         Ok(stream)
     }
 
@@ -327,10 +338,12 @@ impl Stream {
 
     /// Sends `frame` as the reference texture at the chosen quality, or the best that
     /// fits the budget; returns the packet's bytes.
+    /// `at_frame`: taken at the decoded state of this frame (codec 2), not the base's.
     fn write_texture(
         &mut self,
         frame: &Frame,
         apart: bool,
+        at_frame: bool,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<u64, EncoderError> {
         let (q, data) = match self.config.texture_quality {
@@ -347,7 +360,11 @@ impl Stream {
         }
         self.emit_as(
             Packet::ReferenceTexture(ReferenceTexture {
-                codec: texture_codec::JPEG_PLANES,
+                codec: if at_frame {
+                    texture_codec::JPEG_PLANES_AT_FRAME
+                } else {
+                    texture_codec::JPEG_PLANES
+                },
                 frame_index: self.frames,
                 data,
             }),
@@ -366,6 +383,9 @@ impl Stream {
         seen: Option<&FaceState>,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
+        if let Some(pending) = self.pending_reference.take() {
+            return self.push_reference(frame, pending, out);
+        }
         let mut analysis = self.estimator.analyse(frame)?;
         if analysis.residual.is_finite() {
             self.residual_sum += analysis.residual;
@@ -509,20 +529,18 @@ impl Stream {
         Ok(())
     }
 
-    /// A new calibration from the next frame on (after tracking loss), sent as a
-    /// Recalibration packet. With `new_texture`, `reference` (the next frame to be
-    /// pushed) becomes the reference texture and `state` its calibration; without, the
-    /// reference texture stays and tracking restarts from `state` with the reference's
-    /// shape (the person has not changed; the texture's geometry stays valid).
-    /// `lost_frames`: how long the face was lost: a texture after more than a second
-    /// is a recovery texture (SPEC §6.1), counted apart if none came in the last 10 s.
+    /// A new fit `state` of the next frame (after tracking loss), at the stream's shape
+    /// and scale (the person has not changed). Without `new_texture` the reference
+    /// texture stays and tracking restarts from the fit; with it, the next frame
+    /// becomes the reference texture, taken at its decoded state. No Recalibration
+    /// packet either way. `lost_frames`: how long the face was lost: a texture after
+    /// more than a second is a recovery texture (SPEC §6.1), counted apart if none came
+    /// in the last 10 s.
     pub(crate) fn recalibrate(
         &mut self,
-        reference: &Frame,
         state: &FaceState,
         new_texture: bool,
         lost_frames: u64,
-        out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(), EncoderError> {
         if state.shape.len() != self.model.shape_units.len()
             || state.animation.len() != self.model.animation_units.len()
@@ -545,60 +563,81 @@ impl Stream {
             self.recalibrations += 1;
             return Ok(());
         }
-        let x = parameter_vector(&self.model, &coded, &self.config.units);
-        let shape: Vec<f32> = coded.shape.iter().map(|&v| v as f32).collect();
-        let bits = self
-            .params
-            .recalibrate(coded.pose.scale, &shape, &x, new_texture)?;
-        self.rate.record_extra(bits);
-        self.drain(out)?;
-        if new_texture {
-            let recovery = self.recovery_texture_allowed(lost_frames);
-            let n = self.write_texture(reference, recovery, out)?;
-            self.recalibration_texture_bytes += n;
-            if recovery {
-                self.recovery_texture_bytes += n;
-                self.last_recovery = Some(self.frames);
-            }
-            self.recalibration_textures += 1;
-            self.estimator = estimator(
-                self.config.estimator,
-                AnalysisSetup {
-                    model: self.model.clone(),
-                    camera: self.camera,
-                    reference: reference.clone(),
-                    calibration: coded.clone(),
-                    units: self.config.units.clone(),
-                },
-            )?;
-            self.reference_state = coded;
-        } else {
-            self.estimator.reset(coded);
-        }
-        // The Recalibration's state is the decoder's new base: the bounds follow it.
-        self.bounds = Plausibility::new(
-            &self.camera,
-            self.config.format.width,
-            self.config.format.height,
-            &x,
-            &self.config.units,
-        );
-        self.last_good.clone_from(&x);
-        self.previous_good = true;
-        self.last_parameters = x;
+        // A new reference texture: the next frame is coded as a Refresh of the fit (at
+        // the stream's shape and scale: no Recalibration packet), and the texture, sent
+        // just before it, is taken at its decoded state (SPEC §4.2, codec 2).
+        self.pending_reference = Some(PendingReference {
+            fit: self.with_stream_geometry(&coded),
+            recovery: self.recovery_texture_allowed(lost_frames),
+        });
         self.recalibrations += 1;
         Ok(())
     }
 
-    fn drain(&mut self, out: &mut VecDeque<EncodedPacket>) -> Result<(), EncoderError> {
+    /// The frame becomes the new reference (see [`Self::recalibrate`]).
+    fn push_reference(
+        &mut self,
+        frame: &Frame,
+        pending: PendingReference,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
+        let mut x = parameter_vector(&self.model, &pending.fit, &self.config.units);
+        self.bounds.clamp_units(&mut x);
+        let slot = self.frames;
+        let n = self.write_texture(frame, pending.recovery, true, out)?;
+        self.recalibration_texture_bytes += n;
+        if pending.recovery {
+            self.recovery_texture_bytes += n;
+            self.last_recovery = Some(slot);
+        }
+        self.recalibration_textures += 1;
+        self.rate.encode_refresh(&mut self.params, &x)?;
+        let decoded = self
+            .drain(out)?
+            .into_iter()
+            .find(|(n, _)| *n == slot)
+            .map(|(_, v)| v)
+            .ok_or_else(|| {
+                EncoderError::Settings("the reference frame's Refresh is missing".into())
+            })?;
+        // The tracker's reference is what the decoder draws: this frame at its decoded
+        // state.
+        self.estimator = estimator(
+            self.config.estimator,
+            AnalysisSetup {
+                model: self.model.clone(),
+                camera: self.camera,
+                reference: frame.clone(),
+                calibration: self.state_of(&decoded),
+                units: self.config.units.clone(),
+            },
+        )?;
+        self.last_good.clone_from(&decoded);
+        self.previous_good = true;
+        self.frames += 1;
+        self.last_parameters.clone_from(&x);
+        let analysis = FrameAnalysis {
+            frame: slot,
+            state: pending.fit,
+            residual: 0.0,
+            event: None,
+        };
+        Ok((analysis, x))
+    }
+
+    /// Emits the packets made; returns the frames whose decoded values became known.
+    fn drain(
+        &mut self,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<Vec<(u64, Vec<f32>)>, EncoderError> {
         for p in self.params.take_packets() {
             self.emit(p, out)?;
         }
         let r = self.params.take_reconstructed();
         if self.keep_reconstructed {
-            self.reconstructed.extend(r);
+            self.reconstructed.extend(r.iter().cloned());
         }
-        Ok(())
+        Ok(r)
     }
 
     /// Closes the stream: the last packets (and End when it fits the rate window).

@@ -17,7 +17,7 @@ pub const MAGIC: [u8; 4] = *b"FCDC";
 /// Major version: a decoder refuses any other.
 pub const VERSION_MAJOR: u8 = 1;
 /// Minor version: additions only (new packet types, trailing payload fields).
-pub const VERSION_MINOR: u8 = 0;
+pub const VERSION_MINOR: u8 = 1;
 
 /// Packet type bytes (SPEC.md §3, table 1).
 pub mod kind {
@@ -372,8 +372,12 @@ fn read_f32s(r: &mut ByteReader, limit: usize, what: &'static str) -> Result<Vec
 
 /// Texture codec ids (SPEC.md §4.2).
 pub mod texture_codec {
-    /// Three baseline grayscale JPEGs (Y, U, V) with shared tables (`crate::texture`).
+    /// Three baseline grayscale JPEGs (Y, U, V) with shared tables (`crate::texture`),
+    /// taken at the base state (of the Header or the last Recalibration).
     pub const JPEG_PLANES: u8 = 1;
+    /// The same data, taken at the decoded state of the packet's frame (SPEC §4.2,
+    /// version 1.1): a new reference without a Recalibration.
+    pub const JPEG_PLANES_AT_FRAME: u8 = 2;
 }
 
 /// The reference frame the decoder textures the model with (SPEC.md §4.2).

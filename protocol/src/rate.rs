@@ -293,6 +293,26 @@ impl RateController {
         open
     }
 
+    /// Codes `x` as a Refresh now, whatever the window: a reference texture taken at
+    /// this frame's state (SPEC §4.2, codec 2) needs its values known at once. At the
+    /// finest knob whose Refresh fits the 2-s window's room, else at the coarsest (about
+    /// 100 bits, once per recovery).
+    pub fn encode_refresh(&mut self, enc: &mut ParameterEncoder, x: &[f32]) -> Result<PushReport> {
+        let open = self.fill_bucket(enc);
+        let limit = self.report.window_limit_bits - SAFETY_BITS;
+        let room = limit - self.history_bits(0) as f64 - open;
+        let mut control = FrameControl::refresh(self.config.max_q);
+        for q in enc.current_q().min(self.config.max_q)..=self.config.max_q {
+            if enc.trial(x, FrameControl::refresh(q))?.bits <= room {
+                control = FrameControl::refresh(q);
+                break;
+            }
+        }
+        let report = enc.push(x, control)?;
+        self.record(control, &report);
+        Ok(report)
+    }
+
     /// A frame slot with no frame to code (a live source's late frame): skipped, and
     /// booked like any frame. `x` is the last vector sent (a skip carries no values).
     pub fn skip(&mut self, enc: &mut ParameterEncoder, x: &[f32]) -> Result<PushReport> {

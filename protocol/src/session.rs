@@ -15,8 +15,13 @@ use std::collections::VecDeque;
 pub enum StreamEvent {
     /// A (new) header: the decoder has checked the model and is ready for frames.
     Header(Box<Header>),
-    /// A reference texture, decoded at the header's frame size.
-    Texture { frame_index: u64, frame: Frame },
+    /// A reference texture, decoded at the header's frame size. `at_frame`: taken at
+    /// the decoded state of frame `frame_index` (codec 2), not at the base state.
+    Texture {
+        frame_index: u64,
+        frame: Frame,
+        at_frame: bool,
+    },
     /// A frame's parameters, a concealment, a recalibration, the end (see DecoderEvent).
     Parameters(DecoderEvent),
     /// Damage that was skipped (corrupt bytes, a texture that does not decode, a
@@ -182,7 +187,8 @@ impl StreamDecoder {
                     )));
                     return Ok(());
                 };
-                if t.codec != texture_codec::JPEG_PLANES {
+                let at_frame = t.codec == texture_codec::JPEG_PLANES_AT_FRAME;
+                if t.codec != texture_codec::JPEG_PLANES && !at_frame {
                     out.push(StreamEvent::Damaged(ProtocolError::Texture(format!(
                         "unknown texture codec {}",
                         t.codec
@@ -193,6 +199,7 @@ impl StreamDecoder {
                     Ok(frame) => out.push(StreamEvent::Texture {
                         frame_index: t.frame_index,
                         frame,
+                        at_frame,
                     }),
                     Err(e) => out.push(StreamEvent::Damaged(e)),
                 }
