@@ -55,7 +55,7 @@ impl Plausibility {
     }
 
     /// Whether some value is not finite or further outside its bound than a coded
-    /// value lands by coarse quantisation near a bound (angles 9°, AUs 1.0, position and
+    /// value lands by coarse quantisation near a bound (angles 9°, AUs 2.0, position and
     /// distance 30 %; an AU step reaches 0.7 at q = 30): what the decoder reports as a
     /// stream asking for an implausible face. It still clamps the small overshoots.
     pub fn clearly_outside(&self, values: &[f32]) -> bool {
@@ -120,7 +120,7 @@ impl Plausibility {
 
     /// Parameter `k`'s interval at the distance tr = `depth` (clamped first: th and tv
     /// are bounded at the clamped depth), widened by `slack` (a fraction: 0.3 widens
-    /// the angles by 0.15 rad, the AUs by 1.0, the rest by 30 %).
+    /// the angles by 0.15 rad, the AUs by 2.0, the rest by 30 %).
     fn interval(&self, k: usize, depth: f64, slack: f64) -> Option<(f64, f64)> {
         let widen = |(lo, hi): (f64, f64), by: f64| (lo - by, hi + by);
         let depth = if depth.is_finite() { depth } else { 0.0 };
@@ -142,8 +142,9 @@ impl Plausibility {
                     self.camera.d - near / (1.0 + slack),
                 )
             }
-            // AUs are coded coarsely (a step reaches 0.7 at q = 30): 1.0 per 0.3 of slack.
-            _ => widen(*self.units.get(k - POSE_COUNT)?, slack / 0.3),
+            // AUs are coded coarsely, and the eyelid pair's predicted values overshoot by
+            // 1.6 on deadline at 1000 bit/s: 2.0 per 0.3 of slack.
+            _ => widen(*self.units.get(k - POSE_COUNT)?, slack / 0.15),
         })
     }
 }
