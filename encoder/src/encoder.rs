@@ -567,10 +567,9 @@ impl Encoder {
         }
         let lost_frames = slot - self.lost_since.unwrap_or(slot);
         let texture_allowed = !self.machine.options.texture_only_for_recovery
-            || self
-                .stream
-                .as_ref()
-                .is_some_and(|s| s.recovery_texture_allowed(lost_frames));
+            || self.stream.as_ref().is_some_and(|s| {
+                s.recovery_texture_allowed(lost_frames) || s.texture_fits_window()
+            });
         if let CalibrationEvent::Recalibrated {
             calibration,
             needs_texture,

@@ -118,6 +118,15 @@ impl WindowMeter {
         }
     }
 
+    /// Bits in the window that ends at `slot` (the slots before it that are still in).
+    fn sum_at(&self, slot: u64) -> u64 {
+        self.slots
+            .iter()
+            .filter(|&&(s, _, _)| s + self.window > slot)
+            .map(|&(_, b, _)| b)
+            .sum()
+    }
+
     /// `bits` in `slot` (slots never go back).
     fn add(&mut self, slot: u64, bits: u64) {
         while let Some(&(s, b, _)) = self.slots.front() {
@@ -483,6 +492,17 @@ impl Stream {
             && self
                 .last_recovery
                 .is_none_or(|s| self.frames >= s + ten_seconds)
+    }
+
+    /// Whether a new texture of the start-up budget fits the 10-s windows of all bytes
+    /// now (SPEC §6.1) with the next 10 s at the rate of the last: at high targets
+    /// (20 000 bit/s on a calm face) it does; at 300-2000 bit/s it never does, and a new
+    /// texture waits for a loss of over a second (a recovery texture, counted apart).
+    pub(crate) fn texture_fits_window(&self) -> bool {
+        let (w, h) = (self.config.format.width, self.config.format.height);
+        let texture_bits = texture_budget_bytes(w, h) as f64 * 8.0;
+        let recent = self.all_bytes.sum_at(self.frames) as f64;
+        2.0 * recent + texture_bits <= self.all_bytes.limit
     }
 
     /// A fit (with its own shape and scale) as a state of this stream's shape and

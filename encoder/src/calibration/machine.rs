@@ -33,10 +33,11 @@ pub struct ReinitOptions {
     pub max_refit_error_percent: f64,
     /// … and the whole face in the frame: at least this fraction of its vertices inside.
     pub min_refit_visible: f64,
-    /// A new reference texture only when SPEC §6.1 counts it apart (a recovery
-    /// texture: the face lost for over a second, none in the last 10 s); otherwise a
-    /// re-fit keeps the old texture. False: whenever the pose moved away (a texture then
-    /// counts in the 10-s windows and can break them).
+    /// A new reference texture only when SPEC §6.1 allows it: counted apart (a recovery
+    /// texture: the face lost for over a second, none in the last 10 s), or within the
+    /// 10-s windows of all bytes (high targets); otherwise a re-fit keeps the old
+    /// texture. False: whenever the pose moved away (a texture then counts in the 10-s
+    /// windows and can break them).
     pub texture_only_for_recovery: bool,
 }
 

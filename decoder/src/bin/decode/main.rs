@@ -416,6 +416,7 @@ fn decode(
         truncated: summary.truncated,
         implausible_frames: summary.implausible_frames,
         recalibrations: summary.recalibrations,
+        new_references: summary.new_references,
         decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),
         parameter_checksum: format!(
             "{:016x}",

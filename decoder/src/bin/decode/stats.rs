@@ -20,8 +20,9 @@ pub struct DecodeStats {
     /// Frames the stream asked to draw past the plausible states (SPEC §5.5), drawn
     /// clamped into them.
     pub implausible_frames: u64,
-    /// Recalibrations applied.
+    /// Recalibrations applied, and reference textures taken at a frame's state (codec 2).
     pub recalibrations: u64,
+    pub new_references: u64,
     pub decode_fps: f64,
     /// FNV-1a of the decoded parameter vectors (f32 LE), hex.
     pub parameter_checksum: String,
