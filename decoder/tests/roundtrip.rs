@@ -153,6 +153,19 @@ fn encode_with_recalibration_at(
     )
 }
 
+/// Options that make any pose change need a new texture, sent whether or not SPEC §6.1
+/// counts it apart (a requested re-fit is no recovery: the texture counts in the 10-s
+/// windows).
+fn always_texture() -> ReinitOptions {
+    ReinitOptions {
+        max_rotation_deg: 0.0,
+        max_shift: 0.0,
+        max_scale_change: 0.0,
+        texture_only_for_recovery: false,
+        ..ReinitOptions::default()
+    }
+}
+
 /// Frame 15 becomes the new reference with its own fit (the options make any pose
 /// change need a new texture); the decoder switches texture there, at the frame's
 /// decoded state.
@@ -160,15 +173,7 @@ fn encode_with_recalibration_at(
 fn recalibration_switches_texture_and_geometry() {
     use facecodec_decoder::Notice;
     let frames = clip_frames();
-    let always_texture = ReinitOptions {
-        max_rotation_deg: 0.0,
-        max_shift: 0.0,
-        max_scale_change: 0.0,
-        // A requested re-fit, not a recovery: the texture counts in the 10-s windows.
-        texture_only_for_recovery: false,
-        ..ReinitOptions::default()
-    };
-    let (encoded, notices) = encode_with_recalibration(always_texture);
+    let (encoded, notices) = encode_with_recalibration(always_texture());
     let stats = &encoded.stats;
     assert!(
         notices.contains(&EncoderNotice::Recalibrated {
@@ -230,14 +235,7 @@ fn recalibration_switches_texture_and_geometry() {
 #[test]
 fn a_new_reference_at_300_bits_costs_a_refresh_and_keeps_the_window() {
     use facecodec_protocol::{Packet, Recalibration};
-    let always_texture = ReinitOptions {
-        max_rotation_deg: 0.0,
-        max_shift: 0.0,
-        max_scale_change: 0.0,
-        texture_only_for_recovery: false,
-        ..ReinitOptions::default()
-    };
-    let (encoded, notices) = encode_with_recalibration_at(always_texture, 300.0);
+    let (encoded, notices) = encode_with_recalibration_at(always_texture(), 300.0);
     assert!(
         notices.contains(&EncoderNotice::Recalibrated {
             frame: 15,

@@ -97,12 +97,7 @@ fn run(args: Args) -> Result<(), ToolError> {
     );
     let states = trajectory(&model, &portrait.camera, &portrait.base, &config)?;
     let format = VideoFormat::new(width, height, (30, 1));
-    let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
-        Box::new(std::io::stdout().lock())
-    } else {
-        Box::new(std::fs::File::create(&args.output)?)
-    };
-    let mut y4m = Y4mSink::new(BufWriter::new(sink), &format)?;
+    let mut y4m = y4m_output(&args, &format)?;
     let sheet_frames = [0, args.frames / 2, args.frames - 1];
     let mut sheet_images = Vec::new();
     let face = ShapedFace::new(&model, &portrait.base.shape)?;
@@ -165,6 +160,19 @@ fn run(args: Args) -> Result<(), ToolError> {
     Ok(())
 }
 
+/// The y4m writer of `--output` ("-": standard output).
+fn y4m_output(
+    args: &Args,
+    format: &VideoFormat,
+) -> Result<Y4mSink<BufWriter<Box<dyn Write>>>, ToolError> {
+    let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(std::fs::File::create(&args.output)?)
+    };
+    Ok(Y4mSink::new(BufWriter::new(sink), format)?)
+}
+
 /// `--similarity`: the warped still and each frame's warp.
 fn similarity(args: &Args, width: usize, height: usize) -> Result<(), ToolError> {
     let (frames, warps) = similarity_sequence(
@@ -175,12 +183,7 @@ fn similarity(args: &Args, width: usize, height: usize) -> Result<(), ToolError>
         args.max_rotation.unwrap_or(15.0),
     )?;
     let format = VideoFormat::new(width, height, (30, 1));
-    let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
-        Box::new(std::io::stdout().lock())
-    } else {
-        Box::new(std::fs::File::create(&args.output)?)
-    };
-    let mut y4m = Y4mSink::new(BufWriter::new(sink), &format)?;
+    let mut y4m = y4m_output(args, &format)?;
     for (index, frame) in frames.iter().enumerate() {
         y4m.write_frame(index as u64, frame)?;
     }
