@@ -85,6 +85,11 @@ pub enum Notice {
     Recalibrated { frame: u64 },
     /// A new reference texture, taken at this frame's state, applies from here.
     NewReference { frame: u64 },
+    /// The encoder lost the face from this frame on: the frames show the last good
+    /// face (or the face mesh's fit of the frame) until it is found again.
+    FaceLost { frame: u64 },
+    /// The encoder tracks the face again from this frame on.
+    FaceFound { frame: u64 },
     /// The stream asked for a state clearly outside the plausible ones (SPEC §5.5): it
     /// was drawn clamped into them (said once; the count is in the summary).
     Implausible { frame: u64 },
@@ -137,6 +142,13 @@ impl std::fmt::Display for Notice {
             Notice::Recalibrated { frame } => write!(f, "recalibration at frame {frame}"),
             Notice::NewReference { frame } => {
                 write!(f, "new reference texture at frame {frame}")
+            }
+            Notice::FaceLost { frame } => write!(
+                f,
+                "the encoder lost the face at frame {frame}: the last good face is held"
+            ),
+            Notice::FaceFound { frame } => {
+                write!(f, "the encoder tracks the face again from frame {frame}")
             }
             Notice::Implausible { frame } => write!(
                 f,
@@ -211,6 +223,8 @@ pub struct DecodeSummary {
     pub implausible_frames: u64,
     /// Reference textures taken at a frame's state (codec 2) applied.
     pub new_references: u64,
+    /// Frames output while the encoder said it had lost the face (SPEC §4.7).
+    pub face_lost_frames: u64,
     pub truncated: bool,
 }
 
@@ -251,6 +265,10 @@ pub struct Decoder {
     warned_no_texture: bool,
     /// A texture taken at a frame not yet shown (codec 2), bound when it comes.
     texture_at: Option<(u64, Frame)>,
+    /// Tracking packets (SPEC §4.7) not yet reached by the frames output: (first frame,
+    /// lost), in stream order; and whether the frames out now show a lost face.
+    tracking: VecDeque<(u64, bool)>,
+    face_lost: bool,
     pending: VecDeque<Output>,
     fill: Option<Fill>,
     /// A frame event waiting for its fill to be output first.
@@ -298,6 +316,8 @@ impl Decoder {
             last: None,
             warned_no_texture: false,
             texture_at: None,
+            tracking: VecDeque::new(),
+            face_lost: false,
             pending: VecDeque::new(),
             fill: None,
             after_fill: None,
@@ -456,7 +476,10 @@ impl Decoder {
             Notice::Recalibrated { .. } => s.recalibrations = s.recalibrations.saturating_add(1),
             Notice::Truncated { .. } => self.summary.truncated = true,
             Notice::NewReference { .. } => s.new_references = s.new_references.saturating_add(1),
-            Notice::NoTexture { .. } | Notice::Implausible { .. } => {}
+            Notice::NoTexture { .. }
+            | Notice::Implausible { .. }
+            | Notice::FaceLost { .. }
+            | Notice::FaceFound { .. } => {}
         }
         self.pending.push_back(Output::Notice(n));
     }
@@ -506,6 +529,9 @@ impl Decoder {
                 }
                 e => self.notice(Notice::Damaged(e.to_string())),
             },
+            StreamEvent::Tracking { frame_index, lost } => {
+                self.tracking.push_back((frame_index, lost))
+            }
             StreamEvent::Other(_) => {}
         }
         Ok(())
@@ -680,6 +706,23 @@ impl Decoder {
     }
 
     fn emit(&mut self, frame: DecodedFrame) {
+        while let Some(&(at, lost)) = self.tracking.front() {
+            if at > frame.index {
+                break;
+            }
+            self.tracking.pop_front();
+            if lost != self.face_lost {
+                self.face_lost = lost;
+                self.pending.push_back(Output::Notice(if lost {
+                    Notice::FaceLost { frame: at }
+                } else {
+                    Notice::FaceFound { frame: at }
+                }));
+            }
+        }
+        if self.face_lost {
+            self.summary.face_lost_frames += 1;
+        }
         self.next_index = frame.index + 1;
         self.summary.frames += 1;
         self.last = Some(frame);

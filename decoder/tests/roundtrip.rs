@@ -437,3 +437,52 @@ fn a_texture_of_an_unknown_codec_is_skipped_and_the_warp_goes_on() {
         d.notices
     );
 }
+
+/// Tracking packets (SPEC §4.7) say which frames show a held face: the decoder tells
+/// when the face was lost and found, and counts the frames between.
+#[test]
+fn tracking_packets_mark_the_frames_of_a_lost_face() {
+    use facecodec_decoder::{Decoder, Notice, Output};
+    use facecodec_protocol::{Packet, StreamWriter};
+    let encoded = encode_clip(1000.0);
+    let mut bytes = facecodec_protocol::signature().to_vec();
+    let mut inserted = false;
+    for p in &encoded.packets {
+        bytes.extend(&p.data);
+        if !inserted && p.kind == PacketKind::ReferenceTexture {
+            let mut w = Vec::new();
+            let mut writer = StreamWriter::new();
+            for (frame_index, lost) in [(10, true), (20, false)] {
+                writer
+                    .write_into(&Packet::Tracking { frame_index, lost }, &mut w)
+                    .unwrap();
+            }
+            bytes.extend(&w[facecodec_protocol::SIGNATURE_LEN..]);
+            inserted = true;
+        }
+    }
+    let mut decoder = Decoder::new(candide::Model::candide3());
+    decoder.send_bytes(&bytes);
+    decoder.end_of_input();
+    let mut notices = Vec::new();
+    let mut frames = 0;
+    while let Some(out) = decoder.receive().unwrap() {
+        match out {
+            Output::Notice(n) => notices.push(n),
+            Output::Frame(_) => frames += 1,
+            _ => {}
+        }
+    }
+    let summary = decoder.outcome().unwrap();
+    assert_eq!(frames, 30);
+    assert!(
+        notices.contains(&Notice::FaceLost { frame: 10 }),
+        "{notices:?}"
+    );
+    assert!(
+        notices.contains(&Notice::FaceFound { frame: 20 }),
+        "{notices:?}"
+    );
+    assert_eq!(summary.face_lost_frames, 10);
+    assert!(!summary.damaged(), "{summary:?}");
+}

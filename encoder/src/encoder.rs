@@ -138,7 +138,14 @@ pub struct Encoder {
     mesh_frames: u64,
     /// The loss (its `lost_since`) a rejected re-fit was last reported for.
     rejection_said: Option<u64>,
+    /// A Tracking packet (SPEC §4.7) said the face is lost, and the well-tracked frames
+    /// since the last lost one.
+    signalled_lost: bool,
+    tracked_run: u64,
 }
+
+/// Well-tracked frames in a row before the decoder is told the face is found again.
+const FOUND_AFTER_FRAMES: u64 = 10;
 
 impl Encoder {
     /// An encoder for Candide-3 frames of `config.format`. The face networks are loaded
@@ -165,6 +172,8 @@ impl Encoder {
             lost_since: None,
             mesh_frames: 0,
             rejection_said: None,
+            signalled_lost: false,
+            tracked_run: 0,
             config,
         })
     }
@@ -482,6 +491,22 @@ impl Encoder {
             return Ok(());
         };
         let (analysis, parameters) = stream.push(frame, seen.as_ref(), &mut self.packets)?;
+        // The decoder hears of a loss at once, and of the face found again once it has
+        // been tracked for a while (so that a face lost and found frame by frame costs
+        // one packet, not one a frame).
+        if analysis.event.is_some() {
+            self.tracked_run = 0;
+            if !self.signalled_lost {
+                stream.signal_tracking(slot, true, &mut self.packets)?;
+                self.signalled_lost = true;
+            }
+        } else if self.signalled_lost {
+            self.tracked_run += 1;
+            if self.tracked_run >= FOUND_AFTER_FRAMES {
+                stream.signal_tracking(slot + 1 - self.tracked_run, false, &mut self.packets)?;
+                self.signalled_lost = false;
+            }
+        }
         if consulted_mesh {
             self.mesh_frames += 1;
         }

@@ -11,6 +11,8 @@ pub enum PacketKind {
     Refresh,
     Parameters,
     End,
+    /// The face lost, or tracked again (version 1.1).
+    Tracking,
 }
 
 impl PacketKind {
@@ -22,6 +24,7 @@ impl PacketKind {
             Packet::Refresh(_) => PacketKind::Refresh,
             Packet::Parameters(_) => PacketKind::Parameters,
             Packet::End { .. } => PacketKind::End,
+            Packet::Tracking { .. } => PacketKind::Tracking,
             _ => return None,
         })
     }
@@ -44,6 +47,7 @@ impl PacketKind {
                 | PacketKind::Parameters
                 | PacketKind::End
                 | PacketKind::Recalibration
+                | PacketKind::Tracking
         )
     }
 }

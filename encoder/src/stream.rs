@@ -187,6 +187,8 @@ pub(crate) struct Stream {
     bounds: Plausibility,
     /// A new reference texture to send with the next frame.
     pending_reference: Option<PendingReference>,
+    /// Tracking packets waiting for room in the 2-s window: (first frame, lost).
+    tracking_signals: VecDeque<(u64, bool)>,
     reconstructed: Vec<(u64, Vec<f32>)>,
     keep_reconstructed: bool,
     finished: Option<EncodeStats>,
@@ -233,6 +235,7 @@ impl Stream {
             last_good: header.base.clone(),
             previous_good: true,
             pending_reference: None,
+            tracking_signals: VecDeque::new(),
             bounds: Plausibility::new(
                 &camera,
                 config.format.width,
@@ -436,6 +439,7 @@ impl Stream {
         }
         self.rate.encode(&mut self.params, &x)?;
         self.drain(out)?;
+        self.send_tracking_signals(out)?;
         self.frames += 1;
         self.last_parameters.clone_from(&x);
         Ok((analysis, x))
@@ -481,6 +485,36 @@ impl Stream {
             return None;
         };
         Some(TrackingEvent::Implausible { what })
+    }
+
+    /// Tells the decoder that from `frame` on the face is lost (`lost`: it is shown the
+    /// last good face, or the mesh's fit) or tracked again (SPEC §4.7). The packet goes
+    /// at the first frame whose 2-s window of parameter packets has room for it.
+    pub(crate) fn signal_tracking(
+        &mut self,
+        frame: u64,
+        lost: bool,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(), EncoderError> {
+        self.tracking_signals.push_back((frame, lost));
+        self.send_tracking_signals(out)
+    }
+
+    fn send_tracking_signals(
+        &mut self,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(), EncoderError> {
+        while let Some(&(frame_index, lost)) = self.tracking_signals.front() {
+            let packet = Packet::Tracking { frame_index, lost };
+            let bits = packet.to_bytes()?.len() as f64 * 8.0;
+            if bits > self.rate.room_for_extra(&self.params) {
+                break;
+            }
+            self.tracking_signals.pop_front();
+            let n = self.emit(packet, out)?;
+            self.rate.record_extra(n * 8);
+        }
+        Ok(())
     }
 
     /// Whether a new texture now would be a recovery texture (SPEC §6.1: the face lost

@@ -232,3 +232,60 @@ fn packets_fit_the_maximum_size() {
     config.max_packet_bytes = 100;
     assert!(Encoder::new(Model::candide3(), config).is_err());
 }
+
+/// The face leaves (flat frames in the middle of the clip): analysis loses it, the
+/// decoder is told by a Tracking packet (SPEC §4.7) at the first lost frame, the frames
+/// hold the last good face, and once the face is back and tracked for 10 frames a
+/// second Tracking packet says so. No Recalibration packet is sent for the re-fit.
+#[test]
+fn a_lost_face_is_held_and_signalled() {
+    let (format, frames, cal) = clip();
+    let mut config = EncoderConfig::new(format);
+    config.frame_reports = true;
+    let mut encoder =
+        Encoder::with_calibrator(Model::candide3(), config, Box::new(Scripted(cal.clone())))
+            .unwrap();
+    let mut run = new_run();
+    let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
+    // 10 face frames, 6 flat, then the face again (the clip's frames 0..30 once more).
+    let mut input: Vec<Frame> = frames[..10].to_vec();
+    input.extend(std::iter::repeat_n(flat, 6));
+    input.extend(frames.iter().cloned());
+    let mut reconstructed = Vec::new();
+    encoder.keep_reconstructed(true);
+    for f in &input {
+        encoder.send_frame(f.clone()).unwrap();
+        drain(&mut encoder, &mut run);
+        reconstructed.extend(encoder.take_reconstructed());
+    }
+    encoder.flush().unwrap();
+    drain(&mut encoder, &mut run);
+    let signals: Vec<(u64, bool)> = run
+        .packets
+        .iter()
+        .filter_map(|p| match p.packet {
+            facecodec_protocol::Packet::Tracking { frame_index, lost } => Some((frame_index, lost)),
+            _ => None,
+        })
+        .collect();
+    let lost_at = run
+        .notices
+        .iter()
+        .find_map(|n| match n {
+            Notice::TrackingLost { frame, .. } => Some(*frame),
+            _ => None,
+        })
+        .expect("the flat frames lose the face");
+    // Analysis flags the loss at a flat frame or, at the latest, when the face comes
+    // back somewhere the held state does not explain.
+    assert!((10..=16).contains(&lost_at), "lost at {lost_at}");
+    assert_eq!(signals.first(), Some(&(lost_at, true)), "{signals:?}");
+    assert!(
+        signals.iter().any(|&(f, lost)| !lost && f > lost_at),
+        "found again: {signals:?}"
+    );
+    assert!(!run
+        .packets
+        .iter()
+        .any(|p| p.kind == PacketKind::Recalibration));
+}

@@ -31,6 +31,8 @@ pub mod kind {
     pub const REFRESH: u8 = 0x44;
     pub const PARAMETERS: u8 = 0x45;
     pub const END: u8 = 0x48;
+    /// Version 1.1: whether the encoder tracks the face from a frame on.
+    pub const TRACKING: u8 = 0x49;
     /// Bit 6: the packet carries CRC-16 instead of CRC-32.
     pub const SHORT_CHECK: u8 = 0x40;
     /// Bit 7: reserved, must be 0.
@@ -434,6 +436,12 @@ pub enum Packet {
     End {
         frame_count: u64,
     },
+    /// From `frame_index` on, the encoder has lost the face (`lost`: the frames show the
+    /// last good face or the face mesh's fit of it) or tracks it again (SPEC.md §4.7).
+    Tracking {
+        frame_index: u64,
+        lost: bool,
+    },
     /// Reserved (0x06): payload kept as is for later texture-update work.
     NewReference(Vec<u8>),
     /// Reserved (0x07): payload kept as is for later texture-update work.
@@ -460,6 +468,7 @@ impl Packet {
             Packet::Refresh(_) => kind::REFRESH,
             Packet::Parameters(_) => kind::PARAMETERS,
             Packet::End { .. } => kind::END,
+            Packet::Tracking { .. } => kind::TRACKING,
             Packet::NewReference(_) => kind::NEW_REFERENCE,
             Packet::RegionPatch(_) => kind::REGION_PATCH,
             Packet::Unknown { kind, .. } => *kind,
@@ -508,6 +517,10 @@ impl Packet {
                 w.bytes(&p.data);
             }
             Packet::End { frame_count } => w.varint(*frame_count),
+            Packet::Tracking { frame_index, lost } => {
+                w.varint(*frame_index);
+                w.u8(u8::from(*lost));
+            }
             Packet::NewReference(b) | Packet::RegionPatch(b) => w.bytes(b),
             Packet::Unknown { payload, .. } => w.bytes(payload),
         }
@@ -628,6 +641,20 @@ impl Packet {
             kind::END => Packet::End {
                 frame_count: r.varint_max("frame count", MAX_FRAME_INDEX)?,
             },
+            kind::TRACKING => {
+                let frame_index = r.varint_max("frame index", MAX_FRAME_INDEX)?;
+                let lost = match r.u8("tracking state")? {
+                    0 => false,
+                    1 => true,
+                    _ => {
+                        return Err(ProtocolError::invalid(
+                            "Tracking",
+                            "state other than 0 or 1",
+                        ))
+                    }
+                };
+                Packet::Tracking { frame_index, lost }
+            }
             kind::NEW_REFERENCE => Packet::NewReference(r.rest().to_vec()),
             kind::REGION_PATCH => Packet::RegionPatch(r.rest().to_vec()),
             other if other & kind::RESERVED_BIT != 0 => {

@@ -344,6 +344,12 @@ impl RateController {
         self.add_bits(report.emitted_bits);
     }
 
+    /// Bits a packet sent outside `push` may have in the current slot without taking the
+    /// 2-s window past its limit, once the open Parameters packet is emitted too.
+    pub fn room_for_extra(&self, enc: &ParameterEncoder) -> f64 {
+        self.report.window_limit_bits - SAFETY_BITS - self.slot_sum as f64 - enc.open_packet_bits()
+    }
+
     /// Books bits emitted outside `push` (End from `finish`, a Recalibration) in the
     /// current frame slot.
     pub fn record_extra(&mut self, bits: u64) {

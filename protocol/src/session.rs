@@ -27,6 +27,8 @@ pub enum StreamEvent {
     /// Damage that was skipped (corrupt bytes, a texture that does not decode, a
     /// parameter packet before any header): not fatal.
     Damaged(ProtocolError),
+    /// The encoder lost the face (`lost`) or tracks it again from this frame on.
+    Tracking { frame_index: u64, lost: bool },
     /// A packet this decoder does not act on (NewReference, RegionPatch, unknown types).
     Other(Packet),
 }
@@ -211,6 +213,9 @@ impl StreamDecoder {
                 Some(d) => out.extend(d.push_packet(&p).into_iter().map(StreamEvent::Parameters)),
                 None => out.push(StreamEvent::Damaged(ProtocolError::NoHeader("parameter"))),
             },
+            Packet::Tracking { frame_index, lost } => {
+                out.push(StreamEvent::Tracking { frame_index, lost })
+            }
             other => out.push(StreamEvent::Other(other)),
         }
         Ok(())

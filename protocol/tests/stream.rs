@@ -42,6 +42,14 @@ fn sample_packets(model: &Model) -> Vec<Packet> {
     let mut params = enc.take_packets();
     let end = params.pop().unwrap();
     packets.append(&mut params);
+    packets.push(Packet::Tracking {
+        frame_index: 45,
+        lost: true,
+    });
+    packets.push(Packet::Tracking {
+        frame_index: 55,
+        lost: false,
+    });
     packets.push(Packet::NewReference(vec![1, 2, 3]));
     packets.push(Packet::RegionPatch(vec![]));
     packets.push(Packet::Unknown {
@@ -86,6 +94,7 @@ fn round_trip_every_packet_type_any_chunking() {
         kind::REFRESH,
         kind::PARAMETERS,
         kind::END,
+        kind::TRACKING,
         kind::NEW_REFERENCE,
         kind::REGION_PATCH,
     ] {
@@ -414,4 +423,21 @@ fn damaged_length_does_not_stall_a_live_stream() {
     for (g, p) in got.iter().zip(&small[1..]) {
         assert_eq!(g, *p);
     }
+}
+
+/// A Tracking packet (SPEC §4.7) with a state other than 0 or 1 is damage, not a state.
+#[test]
+fn a_tracking_state_other_than_0_or_1_is_invalid() {
+    let mut bytes = Packet::Tracking {
+        frame_index: 7,
+        lost: true,
+    }
+    .to_bytes()
+    .unwrap();
+    // type, length 2, frame 7, state 1, CRC-16: set the state to 2 and fix the check.
+    assert_eq!(&bytes[..4], &[kind::TRACKING, 2, 7, 1]);
+    bytes[3] = 2;
+    let crc = facecodec_protocol::crc16(&bytes[..4]);
+    bytes[4..6].copy_from_slice(&crc.to_le_bytes());
+    assert!(decode_packet(&bytes).is_err());
 }

@@ -417,6 +417,7 @@ fn decode(
         implausible_frames: summary.implausible_frames,
         recalibrations: summary.recalibrations,
         new_references: summary.new_references,
+        face_lost_frames: summary.face_lost_frames,
         decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),
         parameter_checksum: format!(
             "{:016x}",

@@ -23,6 +23,9 @@ pub struct DecodeStats {
     /// Recalibrations applied, and reference textures taken at a frame's state (codec 2).
     pub recalibrations: u64,
     pub new_references: u64,
+    /// Frames shown while the encoder said it had lost the face (the last good face
+    /// held, or the mesh's fit).
+    pub face_lost_frames: u64,
     pub decode_fps: f64,
     /// FNV-1a of the decoded parameter vectors (f32 LE), hex.
     pub parameter_checksum: String,
@@ -75,6 +78,12 @@ pub fn summary_line(s: &DecodeStats, summary: &DecodeSummary) -> String {
             None => line += ", no face found on the reference",
         }
         line += &format!(", frame {:.2} dB", q.frame_psnr_db);
+    }
+    if summary.face_lost_frames > 0 {
+        line += &format!(
+            "; {} frames with the face lost by the encoder (held)",
+            summary.face_lost_frames
+        );
     }
     if summary.implausible_frames > 0 {
         line += &format!(
