@@ -85,6 +85,9 @@ pub enum Notice {
     Recalibrated { frame: u64 },
     /// A new reference texture, taken at this frame's state, applies from here.
     NewReference { frame: u64 },
+    /// A reference texture taken at a frame this decoder did not show (it joined
+    /// later): skipped, the reference it has stays warped (SPEC §4.2). Not damage.
+    ReferenceSkipped { frame: u64 },
     /// The encoder lost the face from this frame on: the frames show the last good
     /// face (or the face mesh's fit of the frame) until it is found again.
     FaceLost { frame: u64 },
@@ -143,6 +146,11 @@ impl std::fmt::Display for Notice {
             Notice::NewReference { frame } => {
                 write!(f, "new reference texture at frame {frame}")
             }
+            Notice::ReferenceSkipped { frame } => write!(
+                f,
+                "a new reference texture taken at frame {frame}, which this decoder did not \
+                 show: skipped, the reference it has stays"
+            ),
             Notice::FaceLost { frame } => write!(
                 f,
                 "the encoder lost the face at frame {frame}: the last good face is held"
@@ -479,7 +487,8 @@ impl Decoder {
             Notice::NoTexture { .. }
             | Notice::Implausible { .. }
             | Notice::FaceLost { .. }
-            | Notice::FaceFound { .. } => {}
+            | Notice::FaceFound { .. }
+            | Notice::ReferenceSkipped { .. } => {}
         }
         self.pending.push_back(Output::Notice(n));
     }
@@ -514,9 +523,7 @@ impl Decoder {
                 _ if frame_index >= self.next_index => {
                     self.texture_at = Some((frame_index, frame));
                 }
-                _ => self.notice(Notice::Damaged(format!(
-                    "a texture taken at frame {frame_index}, which was not shown: ignored"
-                ))),
+                _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
             },
             StreamEvent::Parameters(p) => self.parameters(p)?,
             StreamEvent::Damaged(e) => match e {
@@ -639,9 +646,7 @@ impl Decoder {
             }
             Some(at) if at < index => {
                 self.texture_at = None;
-                self.notice(Notice::Damaged(format!(
-                    "a texture taken at frame {at}, which was not shown: ignored"
-                )));
+                self.notice(Notice::ReferenceSkipped { frame: at });
             }
             _ => {}
         }
