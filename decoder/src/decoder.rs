@@ -498,10 +498,9 @@ impl Decoder {
             StreamEvent::Header(h) => self.set_header(*h)?,
             StreamEvent::Texture {
                 frame,
-                frame_index,
                 at_frame: false,
+                ..
             } => {
-                let _ = frame_index; // the texture's source frame: informative
                 if let Some(s) = &mut self.synth {
                     // A texture of another size is damage, not a reason to stop.
                     match s.set_texture(frame) {

@@ -398,33 +398,40 @@ fn packets_one_by_one_with_some_lost() {
     assert!(d.notices.iter().any(|n| matches!(n, Notice::Damaged(_))));
 }
 
+/// The encoded stream with `extra` packets right after its first packet of `kind`.
+fn inserted_after(
+    encoded: &Encoded,
+    kind: PacketKind,
+    extra: &[facecodec_protocol::Packet],
+) -> Vec<u8> {
+    let mut bytes = facecodec_protocol::signature().to_vec();
+    let mut inserted = false;
+    for p in &encoded.packets {
+        bytes.extend(&p.data);
+        if !inserted && p.kind == kind {
+            for e in extra {
+                bytes.extend(e.to_bytes().unwrap());
+            }
+            inserted = true;
+        }
+    }
+    assert!(inserted, "no {kind:?} packet");
+    bytes
+}
+
 /// A texture packet of a codec this decoder does not know (a later minor version)
 /// is skipped with a notice: the frames are exactly those of the stream without it
 /// (the old reference stays warped), as SPEC §2 promises.
 #[test]
 fn a_texture_of_an_unknown_codec_is_skipped_and_the_warp_goes_on() {
-    use facecodec_protocol::{Packet, ReferenceTexture, StreamWriter};
+    use facecodec_protocol::{Packet, ReferenceTexture};
     let encoded = encode_clip(1000.0);
-    let mut with = facecodec_protocol::signature().to_vec();
-    let mut inserted = false;
-    for p in &encoded.packets {
-        with.extend(&p.data);
-        if !inserted && p.kind == PacketKind::Parameters {
-            let mut bytes = Vec::new();
-            let texture = Packet::ReferenceTexture(ReferenceTexture {
-                codec: 77,
-                frame_index: p.frame,
-                data: vec![1, 2, 3, 4, 5],
-            });
-            StreamWriter::new()
-                .write_into(&texture, &mut bytes)
-                .unwrap();
-            // The writer starts with the signature: only the packet is inserted.
-            with.extend(&bytes[facecodec_protocol::SIGNATURE_LEN..]);
-            inserted = true;
-        }
-    }
-    assert!(inserted);
+    let texture = Packet::ReferenceTexture(ReferenceTexture {
+        codec: 77,
+        frame_index: 1,
+        data: vec![1, 2, 3, 4, 5],
+    });
+    let with = inserted_after(&encoded, PacketKind::Parameters, &[texture]);
     let plain = decode_bytes(&encoded.bytes, 1000);
     let d = decode_bytes(&with, 1000);
     assert_eq!(d.frames.len(), plain.frames.len());
@@ -443,24 +450,11 @@ fn a_texture_of_an_unknown_codec_is_skipped_and_the_warp_goes_on() {
 #[test]
 fn tracking_packets_mark_the_frames_of_a_lost_face() {
     use facecodec_decoder::{Decoder, Notice, Output};
-    use facecodec_protocol::{Packet, StreamWriter};
+    use facecodec_protocol::Packet;
     let encoded = encode_clip(1000.0);
-    let mut bytes = facecodec_protocol::signature().to_vec();
-    let mut inserted = false;
-    for p in &encoded.packets {
-        bytes.extend(&p.data);
-        if !inserted && p.kind == PacketKind::ReferenceTexture {
-            let mut w = Vec::new();
-            let mut writer = StreamWriter::new();
-            for (frame_index, lost) in [(10, true), (20, false)] {
-                writer
-                    .write_into(&Packet::Tracking { frame_index, lost }, &mut w)
-                    .unwrap();
-            }
-            bytes.extend(&w[facecodec_protocol::SIGNATURE_LEN..]);
-            inserted = true;
-        }
-    }
+    let signals =
+        [(10, true), (20, false)].map(|(frame_index, lost)| Packet::Tracking { frame_index, lost });
+    let bytes = inserted_after(&encoded, PacketKind::ReferenceTexture, &signals);
     let mut decoder = Decoder::new(candide::Model::candide3());
     decoder.send_bytes(&bytes);
     decoder.end_of_input();

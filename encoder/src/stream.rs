@@ -10,11 +10,11 @@ use crate::stats::EncodeStats;
 use crate::EncoderError;
 use candide::{Camera, FaceState, Frame, Model};
 use facecodec_protocol::texture_codec;
-use facecodec_protocol::SIGNATURE_LEN;
 use facecodec_protocol::{
     encode_texture, Header, Packet, PacketConfig, ParameterEncoder, RateConfig, RateController,
     ReferenceTexture,
 };
+use facecodec_protocol::{POSE_COUNT, SIGNATURE_LEN};
 use facecodec_synthesis::{coded_state, parameter_vector, state_from_parameters, Plausibility};
 use std::collections::VecDeque;
 
@@ -402,9 +402,7 @@ impl Stream {
         if analysis.residual.is_finite() {
             self.residual_sum += analysis.residual;
         }
-        let mut x = parameter_vector(&self.model, &analysis.state, &self.config.units);
-        // AUs past what the model draws as a face are coded at their bound (SPEC §5.5).
-        self.bounds.clamp_units(&mut x);
+        let mut x = self.coded_vector(&analysis.state);
         let implausible = self.implausibility(&x);
         if analysis.event.is_none() {
             analysis.event = implausible.clone();
@@ -415,10 +413,8 @@ impl Stream {
             // that is no face restarts the tracker from it too.
             x.clone_from(&self.last_good);
             let follow = seen.map(|fit| {
-                let state =
-                    self.with_stream_geometry(&coded_state(&self.model, fit, &self.config.units));
-                let mut v = parameter_vector(&self.model, &state, &self.config.units);
-                self.bounds.clamp_units(&mut v);
+                let state = self.stream_state(fit);
+                let v = self.coded_vector(&state);
                 (state, v)
             });
             match follow.filter(|(_, v)| self.bounds.contains(v)) {
@@ -449,15 +445,17 @@ impl Stream {
     /// bounds, or (after a well-tracked frame) further from it than a head moves in one
     /// frame.
     fn implausibility(&self, x: &[f32]) -> Option<TrackingEvent> {
-        const NAMES: [&str; 6] = ["θh", "θv", "θr", "th", "tv", "tr"];
-        let mut clamped = x.to_vec();
-        if self.bounds.clamp(&mut clamped, &self.last_good) > 0 {
-            let k = (0..x.len()).find(|&k| clamped[k] != x[k]).unwrap_or(0);
-            let name = NAMES
-                .get(k)
-                .map(|n| n.to_string())
-                .or_else(|| self.config.units.get(k - 6).map(|u| u.name().to_string()))
-                .unwrap_or_default();
+        const NAMES: [&str; POSE_COUNT] = ["θh", "θv", "θr", "th", "tv", "tr"];
+        if let Some(k) = self.bounds.first_outside(x) {
+            let name = match NAMES.get(k) {
+                Some(n) => n.to_string(),
+                None => self
+                    .config
+                    .units
+                    .get(k - POSE_COUNT)
+                    .map_or("an AU", |u| u.name())
+                    .to_string(),
+            };
             return Some(TrackingEvent::Implausible {
                 what: format!("{name} = {} is past its bound", x[k]),
             });
@@ -470,10 +468,10 @@ impl Stream {
             .map(|k| (x[k] - last[k]).abs() as f64)
             .fold(0.0, f64::max);
         let d = self.camera.d;
-        let size = (d - last[5] as f64) / (d - x[5] as f64);
-        let z = d - x[5] as f64;
-        let shift = (self.camera.fx * (x[3] as f64 / z - last[3] as f64 / (d - last[5] as f64)))
-            .hypot(self.camera.fy * (x[4] as f64 / z - last[4] as f64 / (d - last[5] as f64)));
+        let (z, z_last) = (d - x[5] as f64, d - last[5] as f64);
+        let size = z_last / z;
+        let shift = (self.camera.fx * (x[3] as f64 / z - last[3] as f64 / z_last))
+            .hypot(self.camera.fy * (x[4] as f64 / z - last[4] as f64 / z_last));
         let width = self.config.format.width as f64;
         let what = if turn > MAX_TURN_PER_FRAME {
             format!("it turned {:.0}° in one frame", turn.to_degrees())
@@ -537,6 +535,20 @@ impl Stream {
         let texture_bits = texture_budget_bytes(w, h) as f64 * 8.0;
         let recent = self.all_bytes.sum_at(self.frames) as f64;
         2.0 * recent + texture_bits <= self.all_bytes.limit
+    }
+
+    /// A face-mesh fit as a state of this stream: its coded AUs only, at the stream's
+    /// shape and scale.
+    fn stream_state(&self, fit: &FaceState) -> FaceState {
+        self.with_stream_geometry(&coded_state(&self.model, fit, &self.config.units))
+    }
+
+    /// The parameter vector an encoder codes for a state: AUs at their plausible bounds
+    /// (SPEC §5.5).
+    fn coded_vector(&self, state: &FaceState) -> Vec<f32> {
+        let mut x = parameter_vector(&self.model, state, &self.config.units);
+        self.bounds.clamp_units(&mut x);
+        x
     }
 
     /// A fit (with its own shape and scale) as a state of this stream's shape and
@@ -603,13 +615,11 @@ impl Stream {
                 "recalibration state does not fit the model".into(),
             ));
         }
-        let mut coded = coded_state(&self.model, state, &self.config.units);
+        let coded = self.stream_state(state);
         if !new_texture {
-            // The person and the texture stay: the fit is re-expressed with the
-            // stream's shape and scale and tracking restarts from it. Nothing is sent
-            // for it: the next frames code the new state against the prediction at the
-            // stream's own precision, like any motion.
-            coded = self.with_stream_geometry(&coded);
+            // The person and the texture stay: tracking restarts from the fit. Nothing
+            // is sent for it: the next frames code the new state against the prediction
+            // at the stream's own precision, like any motion.
             self.estimator.reset(coded.clone());
             let x = parameter_vector(&self.model, &coded, &self.config.units);
             self.last_good.clone_from(&x);
@@ -621,7 +631,7 @@ impl Stream {
         // the stream's shape and scale: no Recalibration packet), and the texture, sent
         // just before it, is taken at its decoded state (SPEC §4.2, codec 2).
         self.pending_reference = Some(PendingReference {
-            fit: self.with_stream_geometry(&coded),
+            fit: coded,
             recovery: self.recovery_texture_allowed(lost_frames),
         });
         self.recalibrations += 1;
@@ -635,8 +645,7 @@ impl Stream {
         pending: PendingReference,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
-        let mut x = parameter_vector(&self.model, &pending.fit, &self.config.units);
-        self.bounds.clamp_units(&mut x);
+        let x = self.coded_vector(&pending.fit);
         let slot = self.frames;
         let n = self.write_texture(frame, pending.recovery, true, out)?;
         self.recalibration_texture_bytes += n;

@@ -235,17 +235,11 @@ impl RateController {
         let lambda = (self.log_lambda + 1.0 * error).clamp(-12.0, 16.0).exp();
 
         if self.refresh_wanted {
-            // The open packet is closed first: its bits go out in this slot too. A
-            // coarser knob makes a smaller Refresh: the first that fits goes.
-            let room = limit - self.history_bits(0) as f64 - open;
-            for q in enc.current_q().min(self.config.max_q)..=self.config.max_q {
-                if enc.trial(x, FrameControl::refresh(q))?.bits <= room {
-                    return Ok(FrameControl::refresh(q));
-                }
-            }
             // The receiver can use no Parameters before the Refresh: skip (a bit a
             // frame) until the window has room for it.
-            return Ok(FrameControl::skip());
+            return Ok(self
+                .refresh_that_fits(enc, x, open)?
+                .unwrap_or(FrameControl::skip()));
         }
         if let Some(period) = self.config.refresh_seconds {
             let due = self.frames_since_refresh as f64 >= period * self.config.fps;
@@ -299,18 +293,31 @@ impl RateController {
     /// 100 bits, once per recovery).
     pub fn encode_refresh(&mut self, enc: &mut ParameterEncoder, x: &[f32]) -> Result<PushReport> {
         let open = self.fill_bucket(enc);
-        let limit = self.report.window_limit_bits - SAFETY_BITS;
-        let room = limit - self.history_bits(0) as f64 - open;
-        let mut control = FrameControl::refresh(self.config.max_q);
-        for q in enc.current_q().min(self.config.max_q)..=self.config.max_q {
-            if enc.trial(x, FrameControl::refresh(q))?.bits <= room {
-                control = FrameControl::refresh(q);
-                break;
-            }
-        }
+        let control = self
+            .refresh_that_fits(enc, x, open)?
+            .unwrap_or(FrameControl::refresh(self.config.max_q));
         let report = enc.push(x, control)?;
         self.record(control, &report);
         Ok(report)
+    }
+
+    /// The finest Refresh of `x` whose bits fit the 2-s window's room now (the open
+    /// packet, `open` bits, is closed first and goes out in this slot too): a coarser
+    /// knob makes a smaller Refresh.
+    fn refresh_that_fits(
+        &self,
+        enc: &ParameterEncoder,
+        x: &[f32],
+        open: f64,
+    ) -> Result<Option<FrameControl>> {
+        let limit = self.report.window_limit_bits - SAFETY_BITS;
+        let room = limit - self.history_bits(0) as f64 - open;
+        for q in enc.current_q().min(self.config.max_q)..=self.config.max_q {
+            if enc.trial(x, FrameControl::refresh(q))?.bits <= room {
+                return Ok(Some(FrameControl::refresh(q)));
+            }
+        }
+        Ok(None)
     }
 
     /// A frame slot with no frame to code (a live source's late frame): skipped, and

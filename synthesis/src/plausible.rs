@@ -51,7 +51,12 @@ impl Plausibility {
 
     /// Whether every value is finite and inside its bound.
     pub fn contains(&self, values: &[f32]) -> bool {
-        self.outside(values, 0.0) == 0
+        self.first_outside(values).is_none()
+    }
+
+    /// The first value that is not finite or outside its bound.
+    pub fn first_outside(&self, values: &[f32]) -> Option<usize> {
+        (0..values.len()).find(|&k| self.is_outside(values, k, 0.0))
     }
 
     /// Whether some value is not finite or further outside its bound than a coded
@@ -105,17 +110,20 @@ impl Plausibility {
 
     /// How many values are not finite or outside their bounds widened by `slack`.
     fn outside(&self, values: &[f32], slack: f64) -> usize {
-        let depth = values.get(5).map_or(0.0, |&v| v as f64);
         (0..values.len())
-            .filter(|&k| {
-                let v = values[k];
-                match self.interval(k, depth, slack) {
-                    _ if !v.is_finite() => true,
-                    Some((lo, hi)) => v < lo as f32 || v > hi as f32,
-                    None => false,
-                }
-            })
+            .filter(|&k| self.is_outside(values, k, slack))
             .count()
+    }
+
+    /// Whether value `k` is not finite or outside its bound widened by `slack`.
+    fn is_outside(&self, values: &[f32], k: usize, slack: f64) -> bool {
+        let depth = values.get(5).map_or(0.0, |&v| v as f64);
+        let v = values[k];
+        match self.interval(k, depth, slack) {
+            _ if !v.is_finite() => true,
+            Some((lo, hi)) => v < lo as f32 || v > hi as f32,
+            None => false,
+        }
     }
 
     /// Parameter `k`'s interval at the distance tr = `depth` (clamped first: th and tv
