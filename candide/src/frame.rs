@@ -46,6 +46,32 @@ impl Plane {
         self.mix(&taps)
     }
 
+    /// Catmull-Rom (bicubic) sample at (x, y), borders replicated, clamped to 0..=255:
+    /// far less blur than [`Self::sample`], for pictures that are resampled again (a
+    /// new reference drawn from the last one).
+    pub fn sample_cubic(&self, x: f32, y: f32) -> f32 {
+        let (w, h) = (self.width, self.height);
+        if w < 4 || h < 4 {
+            return self.sample(x, y);
+        }
+        let x = x.clamp(0.0, (w - 1) as f32);
+        let y = y.clamp(0.0, (h - 1) as f32);
+        let (xi, yi) = (truncate_coordinate(x), truncate_coordinate(y));
+        let kx = catmull_rom(x - xi as f32);
+        let ky = catmull_rom(y - yi as f32);
+        let tap = |i: usize, d: usize, n: usize| (i + d).saturating_sub(1).min(n - 1);
+        let mut sum = 0.0;
+        for (dy, wy) in ky.iter().enumerate() {
+            let row = tap(yi, dy, h) * w;
+            let mut acc = 0.0;
+            for (dx, wx) in kx.iter().enumerate() {
+                acc += wx * self.data.get(row + tap(xi, dx, w)).copied().unwrap_or(0) as f32;
+            }
+            sum += wy * acc;
+        }
+        sum.clamp(0.0, 255.0)
+    }
+
     /// [`Self::sample`] of this plane and `other` (the same size: the two chroma
     /// planes) at one point, the weights found once.
     #[inline(always)]
@@ -254,6 +280,19 @@ struct BilinearTaps {
     bottom: [usize; 2],
     fx: f32,
     fy: f32,
+}
+
+/// Catmull-Rom weights of the 4 taps around a fractional offset `t` in [0, 1).
+#[inline]
+pub fn catmull_rom(t: f32) -> [f32; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
 }
 
 #[cfg(test)]

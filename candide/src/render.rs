@@ -70,6 +70,7 @@ pub struct Renderer {
     mouth: Vec<u16>,
     outline: Vec<u16>,
     skirt: bool,
+    sharp: bool,
     depth_luma: Vec<f32>,
     depth_chroma: Vec<f32>,
 }
@@ -77,6 +78,8 @@ pub struct Renderer {
 #[derive(Clone, Copy)]
 enum Fill<'a> {
     Texture(&'a Plane, Option<&'a Plane>),
+    /// The same, Catmull-Rom sampled ([`Renderer::set_sharp`]).
+    Cubic(&'a Plane, Option<&'a Plane>),
     Flat(u8, u8),
 }
 
@@ -91,6 +94,7 @@ impl Renderer {
             mouth: model.mouth_loop().map(<[u16]>::to_vec).unwrap_or_default(),
             outline: model.boundary_loops.first().cloned().unwrap_or_default(),
             skirt: true,
+            sharp: false,
             depth_luma: vec![f32::INFINITY; width * height],
             depth_chroma: vec![f32::INFINITY; cw * ch],
         }
@@ -107,6 +111,12 @@ impl Renderer {
     /// it, a moving head leaves its old outline in the picture. On by default.
     pub fn set_skirt(&mut self, on: bool) {
         self.skirt = on;
+    }
+
+    /// Whether to sample the texture by Catmull-Rom instead of bilinear: slower, for
+    /// a picture that becomes a new reference (each generation resampled once more).
+    pub fn set_sharp(&mut self, on: bool) {
+        self.sharp = on;
     }
 
     /// Renders the face at `target` (projected vertices in this frame), textured from
@@ -189,8 +199,17 @@ impl Renderer {
             sy: (v.sy - oy) * 0.5,
         };
 
-        let luma_fill = Fill::Texture(&reference.y, None);
-        let chroma_fill = Fill::Texture(&reference.u, Some(&reference.v));
+        let (luma_fill, chroma_fill) = if self.sharp {
+            (
+                Fill::Cubic(&reference.y, None),
+                Fill::Cubic(&reference.u, Some(&reference.v)),
+            )
+        } else {
+            (
+                Fill::Texture(&reference.y, None),
+                Fill::Texture(&reference.u, Some(&reference.v)),
+            )
+        };
         let Frame {
             y: out_y,
             u: out_u,
@@ -584,7 +603,7 @@ fn raster(
     };
     let unclamped = match fill {
         Fill::Texture(src, src2) => interior(src) && src2.is_none_or(interior),
-        Fill::Flat(..) => false,
+        Fill::Cubic(..) | Fill::Flat(..) => false,
     };
     scan_spans(corners, w, h, |span| {
         let start = span.y * w;
@@ -643,6 +662,15 @@ fn raster(
             (Fill::Texture(src, _), _) => depth_span.visit(depth_row, mask, |k, u, v| {
                 out_row[k] = (src.sample(u, v) + 0.5) as u8;
             }),
+            (Fill::Cubic(src, src2), out2) => {
+                let mut out2 = out2;
+                depth_span.visit(depth_row, mask, |k, u, v| {
+                    out_row[k] = (src.sample_cubic(u, v) + 0.5) as u8;
+                    if let (Some(o2), Some(s2)) = (out2.as_deref_mut(), src2) {
+                        o2[k] = (s2.sample_cubic(u, v) + 0.5) as u8;
+                    }
+                })
+            }
             (Fill::Flat(v1, v2), out2) => {
                 let mut out2 = out2;
                 depth_span.visit(depth_row, mask, |k, _, _| {

@@ -3,7 +3,7 @@
 use candide::{Camera, FaceState, Frame, Model};
 use facecodec_protocol::{
     decode_packet_with, DecoderEvent, FrameOrigin, Header, Limits, ProtocolError, StreamDecoder,
-    StreamEvent, StreamReader,
+    StreamEvent, StreamReader, TexturePatch,
 };
 use facecodec_synthesis::{SynthesisError, Synthesizer};
 use std::collections::VecDeque;
@@ -85,6 +85,9 @@ pub enum Notice {
     Recalibrated { frame: u64 },
     /// A new reference texture, taken at this frame's state, applies from here.
     NewReference { frame: u64 },
+    /// A texture patch (SPEC §4.2 codec 3) made this frame's picture the reference it
+    /// is drawn from: routine (every few seconds), counted, not printed by `decode`.
+    Patched { frame: u64 },
     /// A reference texture taken at a frame this decoder did not show (it joined
     /// later): skipped, the reference it has stays warped (SPEC §4.2). Not damage.
     ReferenceSkipped { frame: u64 },
@@ -98,6 +101,14 @@ pub enum Notice {
     Implausible { frame: u64 },
     /// The input ends inside a packet.
     Truncated { frames: u64 },
+}
+
+impl Notice {
+    /// Part of a clean stream's course (a texture patch): counted in the summary, not
+    /// worth a line of its own.
+    pub fn is_routine(&self) -> bool {
+        matches!(self, Notice::Patched { .. })
+    }
 }
 
 impl std::fmt::Display for Notice {
@@ -143,6 +154,7 @@ impl std::fmt::Display for Notice {
                 )
             }
             Notice::Recalibrated { frame } => write!(f, "recalibration at frame {frame}"),
+            Notice::Patched { frame } => write!(f, "texture patch at frame {frame}"),
             Notice::NewReference { frame } => {
                 write!(f, "new reference texture at frame {frame}")
             }
@@ -233,6 +245,10 @@ pub struct DecodeSummary {
     pub new_references: u64,
     /// Frames output while the encoder said it had lost the face (SPEC §4.7).
     pub face_lost_frames: u64,
+    /// Texture patches bound (codec 3), and switches between the two references
+    /// (UseReference packets applied, SPEC §4.8).
+    pub patches: u64,
+    pub reference_switches: u64,
     pub truncated: bool,
 }
 
@@ -246,6 +262,14 @@ impl DecodeSummary {
             || self.repeated_frames > 0
             || self.dropped_frames > 0
     }
+}
+
+/// A texture bound at a frame's decoded state: a whole frame (codec 2) or a patch
+/// on the frame's picture (codec 3).
+#[derive(Debug, Clone)]
+enum FrameTexture {
+    Whole(Frame),
+    Patch(TexturePatch),
 }
 
 /// Frames still to repeat: indices `next..end`; output resumes at `resume`.
@@ -271,8 +295,11 @@ pub struct Decoder {
     next_index: u64,
     last: Option<DecodedFrame>,
     warned_no_texture: bool,
-    /// A texture taken at a frame not yet shown (codec 2), bound when it comes.
-    texture_at: Option<(u64, Frame)>,
+    /// A texture taken at a frame not yet shown (codec 2 or 3), bound when it comes.
+    texture_at: Option<(u64, FrameTexture)>,
+    /// UseReference packets (SPEC §4.8) not yet reached by the frames drawn: (first
+    /// frame, reference), in stream order.
+    reference_uses: VecDeque<(u64, u8)>,
     /// Tracking packets (SPEC §4.7) not yet reached by the frames output: (first frame,
     /// lost), in stream order; and whether the frames out now show a lost face.
     tracking: VecDeque<(u64, bool)>,
@@ -324,6 +351,7 @@ impl Decoder {
             last: None,
             warned_no_texture: false,
             texture_at: None,
+            reference_uses: VecDeque::new(),
             tracking: VecDeque::new(),
             face_lost: false,
             pending: VecDeque::new(),
@@ -484,6 +512,7 @@ impl Decoder {
             Notice::Recalibrated { .. } => s.recalibrations = s.recalibrations.saturating_add(1),
             Notice::Truncated { .. } => self.summary.truncated = true,
             Notice::NewReference { .. } => s.new_references = s.new_references.saturating_add(1),
+            Notice::Patched { .. } => s.patches = s.patches.saturating_add(1),
             Notice::NoTexture { .. }
             | Notice::Implausible { .. }
             | Notice::FaceLost { .. }
@@ -517,13 +546,26 @@ impl Decoder {
                 at_frame: true,
             } => match self.last.as_ref().map(|l| (l.index, l.values.clone())) {
                 Some((index, values)) if index == frame_index => {
-                    self.bind_texture(frame, &values, frame_index)
+                    self.bind_texture(FrameTexture::Whole(frame), &values, frame_index);
                 }
                 _ if frame_index >= self.next_index => {
-                    self.texture_at = Some((frame_index, frame));
+                    self.texture_at = Some((frame_index, FrameTexture::Whole(frame)));
                 }
                 _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
             },
+            // A patch on a frame's picture (SPEC §4.2, codec 3): the same, on the
+            // picture the frame shows.
+            StreamEvent::Patch { frame_index, patch } => {
+                match self.last.as_ref().map(|l| (l.index, l.values.clone())) {
+                    Some((index, values)) if index == frame_index => {
+                        self.bind_texture(FrameTexture::Patch(patch), &values, frame_index);
+                    }
+                    _ if frame_index >= self.next_index => {
+                        self.texture_at = Some((frame_index, FrameTexture::Patch(patch)));
+                    }
+                    _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
+                }
+            }
             StreamEvent::Parameters(p) => self.parameters(p)?,
             StreamEvent::Damaged(e) => match e {
                 ProtocolError::BadMagic(m) => return Err(DecodeError::NotAStream(m)),
@@ -535,6 +577,10 @@ impl Decoder {
                 }
                 e => self.notice(Notice::Damaged(e.to_string())),
             },
+            StreamEvent::UseReference {
+                frame_index,
+                reference,
+            } => self.reference_uses.push_back((frame_index, reference)),
             StreamEvent::Tracking { frame_index, lost } => {
                 self.tracking.push_back((frame_index, lost))
             }
@@ -637,10 +683,31 @@ impl Decoder {
         if self.synth.is_none() {
             return; // the protocol delivers no frame before a header
         }
+        while let Some(&(at, reference)) = self.reference_uses.front() {
+            if at > index {
+                break;
+            }
+            self.reference_uses.pop_front();
+            if let Some(s) = &mut self.synth {
+                let before = s.current_reference();
+                match s.use_reference(reference as usize) {
+                    Ok(true) => {
+                        if s.current_reference() != before {
+                            self.summary.reference_switches += 1;
+                        }
+                    }
+                    // A decoder that joined after the patch (SPEC §4.8): it keeps the
+                    // reference it has, as for a texture it could not bind.
+                    Ok(false) => self.notice(Notice::ReferenceSkipped { frame: at }),
+                    Err(e) => self.notice(Notice::Damaged(e.to_string())),
+                }
+            }
+        }
+        let mut patched = None;
         match self.texture_at.as_ref().map(|(at, _)| *at) {
             Some(at) if at == index => {
                 if let Some((at, texture)) = self.texture_at.take() {
-                    self.bind_texture(texture, &values, at);
+                    patched = self.bind_texture(texture, &values, at);
                 }
             }
             Some(at) if at < index => {
@@ -654,7 +721,11 @@ impl Decoder {
         };
         let no_texture = !synth.has_texture();
         let implausible = synth.plausibility().clearly_outside(&values);
-        let rendered = synth.render(&values);
+        // A patched frame shows the new reference itself.
+        let rendered = match patched {
+            Some(picture) => Ok(picture),
+            None => synth.render(&values),
+        };
         if implausible {
             self.summary.implausible_frames += 1;
             if self.summary.implausible_frames == 1 {
@@ -694,19 +765,32 @@ impl Decoder {
     }
 
     /// A texture taken at the decoded state `values` of frame `index` becomes the
-    /// reference (SPEC §4.2, codec 2).
-    fn bind_texture(&mut self, texture: Frame, values: &[f32], index: u64) {
-        let Some(s) = &mut self.synth else {
-            return;
+    /// reference (SPEC §4.2, codecs 2 and 3); for a patch, returns the frame's picture
+    /// (the new reference).
+    fn bind_texture(&mut self, texture: FrameTexture, values: &[f32], index: u64) -> Option<Frame> {
+        let s = self.synth.as_mut()?;
+        let (bound, picture) = match texture {
+            FrameTexture::Whole(frame) => {
+                let state = s.drawn_state(values);
+                (s.set_reference(frame, &state), None)
+            }
+            FrameTexture::Patch(patch) => match s.patch_reference(values, &patch) {
+                Ok(picture) => (Ok(()), Some(picture)),
+                Err(e) => (Err(e), None),
+            },
         };
-        let state = s.drawn_state(values);
-        match s.set_reference(texture, &state) {
+        match bound {
             Ok(()) => {
                 self.summary.texture = true;
-                self.notice(Notice::NewReference { frame: index });
+                self.notice(if picture.is_some() {
+                    Notice::Patched { frame: index }
+                } else {
+                    Notice::NewReference { frame: index }
+                });
             }
             Err(e) => self.notice(Notice::Damaged(e.to_string())),
         }
+        picture
     }
 
     fn emit(&mut self, frame: DecodedFrame) {

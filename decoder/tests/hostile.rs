@@ -243,10 +243,12 @@ fn absurd_states_are_drawn_as_a_plausible_face() {
     use facecodec_synthesis::{Plausibility, Synthesizer};
     let encoded = encode_clip(1000.0);
     let mut bytes = facecodec_protocol::signature().to_vec();
-    for p in &encoded.packets {
-        if matches!(p.kind, PacketKind::Header | PacketKind::ReferenceTexture) {
-            bytes.extend(&p.data);
-        }
+    for p in encoded.packets.iter().take(2) {
+        assert!(matches!(
+            p.kind,
+            PacketKind::Header | PacketKind::ReferenceTexture
+        ));
+        bytes.extend(&p.data);
     }
     let (mut header, mut texture) = (None, None);
     let mut stream = facecodec_protocol::StreamDecoder::new(&Model::candide3());
@@ -264,10 +266,14 @@ fn absurd_states_are_drawn_as_a_plausible_face() {
     let mut bytes = Vec::new(); // the writer starts with the signature
     w.write_into(&Packet::Header(Box::new(header.clone())), &mut bytes)
         .unwrap();
-    for p in &encoded.packets {
-        if p.kind == PacketKind::ReferenceTexture {
-            bytes.extend(&p.data);
-        }
+    // The start-up texture only (the clip's texture patches are frames' business).
+    for p in encoded
+        .packets
+        .iter()
+        .filter(|p| p.kind == PacketKind::ReferenceTexture)
+        .take(1)
+    {
+        bytes.extend(&p.data);
     }
     let p = header.parameter_count();
     // Absurd values (within the protocol's |x| ≤ 10^6), coded at the coarsest knob.

@@ -74,8 +74,11 @@ fn committed_stream_decodes_to_the_committed_parameters_and_frames() {
     for chunk in [1, 7, 1 << 16] {
         let d = decode_bytes(&bytes, chunk);
         assert!(d.fatal.is_none(), "{:?}", d.fatal);
+        // A clean stream: nothing to say but its texture patch's new reference.
         assert!(
-            d.notices.is_empty(),
+            d.notices
+                .iter()
+                .all(|n| matches!(n, facecodec_decoder::Notice::Patched { .. })),
             "clean stream, notices {:?}",
             d.notices
         );

@@ -17,7 +17,9 @@ fn decoder_shows_exactly_what_the_encoder_predicted() {
     let encoded = encode_clip(1000.0);
     let decoded = decode_bytes(&encoded.bytes, 4096);
     assert!(decoded.fatal.is_none(), "{:?}", decoded.fatal);
-    assert!(decoded.notices.is_empty(), "{:?}", decoded.notices);
+    // Nothing to say but the texture patches' new references.
+    assert!(patches_only(&decoded.notices), "{:?}", decoded.notices);
+    assert_eq!(decoded.notices.len() as u64, encoded.stats.patches);
     assert_eq!(decoded.frames.len(), 30);
     assert_eq!(encoded.stats.frames, 30);
     // The closed loop: every decoded vector is bit-identical to the encoder's own
@@ -31,11 +33,12 @@ fn decoder_shows_exactly_what_the_encoder_predicted() {
         assert_eq!(n, k);
         assert_eq!(r, v, "frame {n}");
     }
-    // Stats add up: the stream is header + texture + parameter packets.
+    // Stats add up: the stream is header + texture + parameter packets + texture
+    // updates.
     let s = &encoded.stats;
     assert_eq!(s.total_bytes as usize, encoded.bytes.len());
     assert_eq!(
-        s.header_bytes * 8 + s.texture_bytes * 8 + s.parameter_bits,
+        s.header_bytes * 8 + s.texture_bytes * 8 + s.parameter_bits + s.patch_bytes * 8,
         s.total_bytes * 8
     );
     assert!(
@@ -142,11 +145,13 @@ fn encode_with_recalibration_at(
         bytes.extend(&p.data);
     }
     let reconstructed = encoder.take_reconstructed();
+    let reference_pictures = encoder.take_reference_pictures();
     (
         Encoded {
             bytes,
             stats,
             reconstructed,
+            reference_pictures,
             packets,
         },
         notices,
@@ -193,7 +198,11 @@ fn recalibration_switches_texture_and_geometry() {
         "two textures: {stats:?}"
     );
     assert_eq!(
-        (stats.header_bytes + stats.texture_bytes + stats.recalibration_texture_bytes) * 8
+        (stats.header_bytes
+            + stats.texture_bytes
+            + stats.recalibration_texture_bytes
+            + stats.patch_bytes)
+            * 8
             + stats.parameter_bits,
         encoded.bytes.len() as u64 * 8
     );
@@ -304,9 +313,12 @@ fn recalibration_near_the_reference_pose_keeps_the_texture() {
     let textures = encoded
         .packets
         .iter()
-        .filter(|p| p.kind == PacketKind::ReferenceTexture)
+        .filter(|p| {
+            matches!(&p.packet, facecodec_protocol::Packet::ReferenceTexture(t)
+                if t.codec != facecodec_protocol::texture_codec::RESIDUAL_PATCH)
+        })
         .count();
-    assert_eq!(textures, 1, "the start-up texture only");
+    assert_eq!(textures, 1, "the start-up texture only (and patches)");
     assert!(
         !encoded
             .packets
@@ -337,11 +349,11 @@ fn packets_one_by_one_with_some_lost() {
     let encoded = encode_clip(2000.0);
     let full = decode_packets(encoded.packets.iter().map(|p| p.data.as_slice()));
     assert!(full.fatal.is_none(), "{:?}", full.fatal);
-    assert!(full.notices.is_empty(), "{:?}", full.notices);
+    assert!(patches_only(&full.notices), "{:?}", full.notices);
     assert_eq!(full.values, decode_bytes(&encoded.bytes, 4096).values);
     // The end of input after a batch of packets not yet decoded ends after them.
     let batch = decode_packets_then_a_batch(encoded.packets.iter().map(|p| p.data.as_slice()), 3);
-    assert!(batch.notices.is_empty(), "{:?}", batch.notices);
+    assert!(patches_only(&batch.notices), "{:?}", batch.notices);
     assert_eq!(batch.values, full.values);
     // Every packet that may travel as a datagram fits the maximum packet size; the
     // ones that must arrive (header, texture) say so.
@@ -479,4 +491,11 @@ fn tracking_packets_mark_the_frames_of_a_lost_face() {
     );
     assert_eq!(summary.face_lost_frames, 10);
     assert!(!summary.damaged(), "{summary:?}");
+}
+
+/// Whether the decoder said nothing but that texture patches became references.
+fn patches_only(notices: &[facecodec_decoder::Notice]) -> bool {
+    notices
+        .iter()
+        .all(|n| matches!(n, facecodec_decoder::Notice::Patched { .. }))
 }

@@ -61,6 +61,60 @@ pub struct EncoderConfig {
     /// to the face's are sent as copies of the face frame (the video keeps its length);
     /// false, the stream starts at the face (a live camera: no burst of copies, no delay).
     pub backfill_before_face: bool,
+    /// Texture patches after the start-up texture (SPEC §4.2, codec 3): how much of the
+    /// rate they get and how large they are.
+    pub texture_updates: TextureUpdates,
+}
+
+/// The share of `--bitrate` spent on texture patches, and their sizes. The parameter
+/// packets get the rest: their rate control runs at (1 − share) × the target, and the
+/// patches at most share × the target in every 10-s window (SPEC §6.1: both together
+/// within the target + 10 %).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TextureUpdates {
+    /// Fraction of the target for patches, 0..=0.9; 0: no patches.
+    pub share: f64,
+    /// A patch is sent once this many bytes of its budget have built up.
+    pub patch_bytes: usize,
+    /// Smallest patch worth its packet; a patch that cannot be this small waits.
+    pub min_patch_bytes: usize,
+    /// The parameters keep this much of the target before patches get a share (below
+    /// it the parameters lose more than a patch buys).
+    pub parameter_floor_bps: f64,
+    /// A patch is sent when its budget is full and the decoder's picture of the face
+    /// is this much (dB, face-box luma PSNR) below the reference's own, or at once (with
+    /// the budget there is) past `urgent_drop_db`.
+    pub full_drop_db: f64,
+    pub urgent_drop_db: f64,
+    /// A patch is sent only if it lowers the box's luma error by this much (dB) on its
+    /// own frame: each new reference is a resampled copy, a little softer than the last.
+    pub min_gain_db: f64,
+}
+
+impl Default for TextureUpdates {
+    fn default() -> Self {
+        TextureUpdates {
+            // Measured on the six shared sequences at 300/1000/2000 bit/s (shares 0.4,
+            // 0.6, 0.8; patches of 150, 250, 400 bytes): the highest median at 1000.
+            share: 0.6,
+            patch_bytes: 250,
+            min_patch_bytes: 80,
+            parameter_floor_bps: 300.0,
+            full_drop_db: 2.0,
+            urgent_drop_db: 4.0,
+            min_gain_db: 0.7,
+        }
+    }
+}
+
+impl TextureUpdates {
+    /// No patches: the parameters get the whole rate.
+    pub fn off() -> Self {
+        TextureUpdates {
+            share: 0.0,
+            ..TextureUpdates::default()
+        }
+    }
 }
 
 impl EncoderConfig {
@@ -85,6 +139,7 @@ impl EncoderConfig {
             packet_interval_s: None,
             anchor_packet_ends: false,
             backfill_before_face: true,
+            texture_updates: TextureUpdates::default(),
         }
     }
 
@@ -132,6 +187,19 @@ impl EncoderConfig {
                     "packet interval {s} s is not in (0, {longest:.1}] s"
                 )));
             }
+        }
+        let t = &self.texture_updates;
+        if !(t.share.is_finite() && (0.0..=0.9).contains(&t.share)) {
+            return Err(EncoderError::Settings(format!(
+                "texture share {} is not in 0..=0.9",
+                t.share
+            )));
+        }
+        if t.min_patch_bytes > t.patch_bytes {
+            return Err(EncoderError::Settings(format!(
+                "the smallest patch ({} bytes) is larger than the patch size ({} bytes)",
+                t.min_patch_bytes, t.patch_bytes
+            )));
         }
         if let Some(q) = self.texture_quality.filter(|q| !(1..=100).contains(q)) {
             return Err(EncoderError::Settings(format!(

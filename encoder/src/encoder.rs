@@ -225,6 +225,17 @@ impl Encoder {
             .unwrap_or_default()
     }
 
+    /// (frame, picture) of each new reference since the last call (a patched frame's
+    /// picture, or a new texture as the decoder decodes it): what the decoder shows
+    /// at that frame and draws the next ones from. Kept when
+    /// [`Self::keep_reconstructed`] is on.
+    pub fn take_reference_pictures(&mut self) -> Vec<(u64, Frame)> {
+        self.stream
+            .as_mut()
+            .map(Stream::take_reference_pictures)
+            .unwrap_or_default()
+    }
+
     /// Asks for a new fit as if tracking had been lost: at the next frame the
     /// re-initialisation policy allows ([`crate::calibration::ReinitOptions`]), the
     /// face is fitted again and a Recalibration sent (with a new reference texture

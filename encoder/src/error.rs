@@ -42,6 +42,8 @@ pub enum EncoderError {
     // The encoder.
     #[error("stream: {0}")]
     Protocol(#[from] facecodec_protocol::ProtocolError),
+    #[error("synthesis: {0}")]
+    Synthesis(#[from] facecodec_synthesis::SynthesisError),
     #[error(
         "bit rate {bps} bit/s cannot be met: the encoder holds rates from {min} to {max} bit/s \
          (designed for 300-2000)"

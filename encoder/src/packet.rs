@@ -13,6 +13,8 @@ pub enum PacketKind {
     End,
     /// The face lost, or tracked again (version 1.1).
     Tracking,
+    /// Which reference the frames are drawn from (version 1.2).
+    UseReference,
 }
 
 impl PacketKind {
@@ -25,6 +27,7 @@ impl PacketKind {
             Packet::Parameters(_) => PacketKind::Parameters,
             Packet::End { .. } => PacketKind::End,
             Packet::Tracking { .. } => PacketKind::Tracking,
+            Packet::UseReference { .. } => PacketKind::UseReference,
             _ => return None,
         })
     }
@@ -35,7 +38,10 @@ impl PacketKind {
     pub fn must_arrive(self) -> bool {
         matches!(
             self,
-            PacketKind::Header | PacketKind::ReferenceTexture | PacketKind::Recalibration
+            PacketKind::Header
+                | PacketKind::ReferenceTexture
+                | PacketKind::Recalibration
+                | PacketKind::UseReference
         )
     }
 

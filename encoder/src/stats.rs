@@ -52,6 +52,16 @@ pub struct EncodeStats {
     /// per 10 s): counted apart from the 10-s windows (SPEC §6.1).
     #[serde(default)]
     pub recovery_texture_bytes: u64,
+    /// Texture updates: patches (SPEC §4.2 codec 3) and UseReference packets (§4.8),
+    /// framing included; and how many patches. Inside the 10-s windows, at most the
+    /// texture share of the target.
+    #[serde(default)]
+    pub patch_bytes: u64,
+    #[serde(default)]
+    pub patches: u64,
+    /// UseReference packets: the decoder told to draw from the other reference.
+    #[serde(default)]
+    pub reference_switches: u64,
     /// Frames where analysis reported tracking loss.
     pub tracking_loss_frames: u64,
     /// Re-fits after a loss (with a Recalibration packet and a texture, or, keeping the

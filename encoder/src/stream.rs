@@ -11,11 +11,13 @@ use crate::EncoderError;
 use candide::{Camera, FaceState, Frame, Model};
 use facecodec_protocol::texture_codec;
 use facecodec_protocol::{
-    encode_texture, Header, Packet, PacketConfig, ParameterEncoder, RateConfig, RateController,
-    ReferenceTexture,
+    decode_patch, decode_texture, encode_patch, encode_texture, Header, Packet, PacketConfig,
+    ParameterEncoder, RateConfig, RateController, ReferenceTexture, TexturePatch, MAX_STEP_INDEX,
 };
 use facecodec_protocol::{POSE_COUNT, SIGNATURE_LEN};
-use facecodec_synthesis::{coded_state, parameter_vector, state_from_parameters, Plausibility};
+use facecodec_synthesis::{
+    coded_state, parameter_vector, state_from_parameters, Plausibility, Synthesizer,
+};
 use std::collections::VecDeque;
 
 /// Bytes a ReferenceTexture packet adds around the JPEG data (type, length, frame
@@ -25,13 +27,25 @@ const TEXTURE_PACKET_OVERHEAD: usize = 32;
 /// The highest JPEG quality (1..=95) whose texture fits `budget` bytes, by bisection
 /// (the JPEG grows with the quality); quality 1 when nothing fits.
 pub fn texture_within_budget(frame: &Frame, budget: usize) -> Result<(u8, Vec<u8>), EncoderError> {
+    match highest_quality_within(budget, |q| encode_texture(frame, q))? {
+        Some(best) => Ok(best),
+        None => Ok((1, encode_texture(frame, 1)?)),
+    }
+}
+
+/// The highest JPEG quality (1..=95) whose data from `encode` fits `budget` bytes, by
+/// bisection; None when not even quality 1 fits.
+fn highest_quality_within(
+    budget: usize,
+    encode: impl Fn(u8) -> facecodec_protocol::Result<Vec<u8>>,
+) -> Result<Option<(u8, Vec<u8>)>, EncoderError> {
     let (mut lo, mut hi) = (1u8, 95u8);
-    let mut best = (1u8, encode_texture(frame, 1)?);
+    let mut best = None;
     while lo <= hi {
         let q = lo + (hi - lo) / 2;
-        let data = encode_texture(frame, q)?;
+        let data = encode(q)?;
         if data.len() <= budget {
-            best = (q, data);
+            best = Some((q, data));
             lo = q + 1;
         } else {
             hi = q - 1;
@@ -39,6 +53,71 @@ pub fn texture_within_budget(frame: &Frame, budget: usize) -> Result<(u8, Vec<u8
     }
     Ok(best)
 }
+
+/// The patch at the finest step (SPEC §4.2's step index, by bisection: the data shrink
+/// as the step grows) whose data fit `budget` bytes; None when not even the coarsest
+/// does.
+fn finest_patch_within(
+    patch: &TexturePatch,
+    budget: usize,
+) -> Result<Option<Vec<u8>>, EncoderError> {
+    let (mut lo, mut hi) = (0u8, MAX_STEP_INDEX);
+    let mut best = None;
+    while lo <= hi {
+        let index = lo + (hi - lo) / 2;
+        let data = encode_patch(patch, index)?;
+        if data.len() <= budget {
+            best = Some(data);
+            if index == 0 {
+                break;
+            }
+            hi = index - 1;
+        } else {
+            lo = index + 1;
+        }
+    }
+    Ok(best)
+}
+
+/// Squared luma error of `picture` against `frame` over the patch's rectangle.
+fn box_squared_error(frame: &Frame, picture: &Frame, patch: &TexturePatch) -> f64 {
+    let (w, h) = patch.size();
+    let mut sum = 0.0;
+    for row in patch.y..patch.y + h {
+        let start = row * frame.width() + patch.x;
+        let a = &frame.y.data[start..start + w];
+        let b = &picture.y.data[start..start + w];
+        sum += a
+            .iter()
+            .zip(b)
+            .map(|(&a, &b)| {
+                let d = a as f64 - b as f64;
+                d * d
+            })
+            .sum::<f64>();
+    }
+    sum
+}
+
+/// The luma PSNR of a squared error summed over a patch's rectangle.
+fn box_psnr(squared_error: f64, patch: &TexturePatch) -> f64 {
+    let (w, h) = patch.size();
+    let mse = squared_error / (w * h).max(1) as f64;
+    10.0 * (255.0 * 255.0 / mse.max(1e-3)).log10()
+}
+
+/// Frames between two looks at the decoder's picture (a render each).
+const PATCH_PROBE_FRAMES: u64 = 4;
+
+/// How much better (dB) the other reference must show the face for a switch.
+const REFERENCE_SWITCH_DB: f64 = 0.5;
+
+/// Frames to wait after a patch that was not worth sending.
+const PATCH_RETRY_FRAMES: u64 = 15;
+
+/// Margin around the face's box that a patch covers, in parts of the box: the skirt
+/// reaches 20 % past the outline, and the face oval lies inside the outline.
+const PATCH_MARGIN: f64 = 0.12;
 
 /// Cameras equal up to rounding (a calibration file's JSON may be 1 ulp off).
 pub fn same_camera(a: &Camera, b: &Camera) -> bool {
@@ -83,6 +162,28 @@ const MAX_TURN_PER_FRAME: f64 = 0.3;
 const MAX_SIZE_STEP: f64 = 1.25;
 /// Most the face moves between two frames, as a fraction of the frame width.
 const MAX_SHIFT_PER_FRAME: f64 = 0.25;
+
+/// The parameter packets' target: what the texture patches leave of the rate.
+fn parameter_target(config: &EncoderConfig) -> f64 {
+    config.bitrate_bps - patch_rate(config)
+}
+
+/// The patches' rate: their share of the target above the parameters' floor.
+fn patch_rate(config: &EncoderConfig) -> f64 {
+    let t = &config.texture_updates;
+    t.share * (config.bitrate_bps - t.parameter_floor_bps).max(0.0)
+}
+
+/// The largest patch, bits: `patch_bytes`, or at high rates what the patches' rate
+/// brings in a second (fewer, finer patches: each new reference is one more resampling).
+fn patch_cap_bits(config: &EncoderConfig) -> f64 {
+    (config.texture_updates.patch_bytes as f64 * 8.0).max(patch_rate(config))
+}
+
+/// The patches' bits in any 10-s window: their rate + 10 %.
+fn patch_window_limit(config: &EncoderConfig) -> f64 {
+    1.1 * patch_rate(config) * 10.0
+}
 
 /// A re-fit after a loss that brings a new reference texture: its state (at the
 /// stream's shape and scale) and whether the texture is a recovery texture (SPEC §6.1).
@@ -191,6 +292,25 @@ pub(crate) struct Stream {
     tracking_signals: VecDeque<(u64, bool)>,
     reconstructed: Vec<(u64, Vec<f32>)>,
     keep_reconstructed: bool,
+    /// The decoder's synthesis, mirrored: the reference it holds, to draw what it
+    /// draws (closed loop: a patch is the residual against that picture).
+    synth: Synthesizer,
+    /// Texture-patch bits by slot (SPEC §6.1: at most share × the target in 10 s).
+    patch_meter: WindowMeter,
+    /// Patch budget built up, bits (share × target × 1.1 a second, the patch size at most).
+    patch_tokens: f64,
+    /// Face-box luma PSNR of the decoder's picture of the reference's own frame: a
+    /// patch is due when the pictures fall far below it.
+    reference_psnr: [f64; 2],
+    reference_switches: u64,
+    /// A Refresh was asked for: the next frame goes back to reference 0.
+    back_to_whole_texture: bool,
+    /// No patch is tried before this slot (the last one tried was not worth it).
+    patch_retry_at: u64,
+    patch_bytes: u64,
+    patches: u64,
+    /// The new references' pictures (frame, picture), kept with the reconstructed values.
+    reference_pictures: Vec<(u64, Frame)>,
     finished: Option<EncodeStats>,
 }
 
@@ -217,7 +337,7 @@ impl Stream {
         let mut packets = PacketConfig::frames(config.frames_per_packet());
         packets.max_packet_bytes = Some(config.max_packet_bytes);
         let params = ParameterEncoder::new(&header, packets)?;
-        let mut rate_config = RateConfig::new(config.bitrate_bps, fps);
+        let mut rate_config = RateConfig::new(parameter_target(&config), fps);
         rate_config.anchor_packet_ends = config.anchor_packet_ends;
         let rate = RateController::new(rate_config);
         let estimator = estimator(
@@ -230,6 +350,7 @@ impl Stream {
                 units: config.units.clone(),
             },
         )?;
+        let model_for_synthesis = model.clone();
         let mut stream = Stream {
             last_parameters: header.base.clone(),
             last_good: header.base.clone(),
@@ -271,12 +392,27 @@ impl Stream {
             last_recovery: None,
             reconstructed: Vec::new(),
             keep_reconstructed: false,
+            synth: Synthesizer::new(model_for_synthesis, &header)?,
+            patch_meter: WindowMeter::new((10.0 * fps).round() as u64, patch_window_limit(&config)),
+            // Half a patch to start with: the first one comes as soon as the face has
+            // changed (the start-up frames decay fastest), the rate stays near the target
+            // on a short clip too.
+            patch_tokens: 0.5 * patch_cap_bits(&config),
+            reference_psnr: [f64::NAN; 2],
+            reference_switches: 0,
+            back_to_whole_texture: false,
+            patch_retry_at: 0,
+            patch_bytes: 0,
+            patches: 0,
+            reference_pictures: Vec::new(),
             finished: None,
             config,
         };
         let n = stream.emit(Packet::Header(Box::new(header)), out)?;
         stream.header_bytes += n;
-        stream.texture_bytes = stream.write_texture(reference, false, false, out)?;
+        let (n, texture) = stream.write_texture(reference, false, false, out)?;
+        stream.texture_bytes = n;
+        stream.synth.set_texture(texture)?;
         Ok(stream)
     }
 
@@ -286,12 +422,16 @@ impl Stream {
 
     pub(crate) fn request_refresh(&mut self) {
         self.rate.request_refresh();
+        // A receiver that joins (or lost its way) has the whole texture, not the last
+        // patch: both ends go back to it, so that the next patch means the same to both.
+        self.back_to_whole_texture = true;
     }
 
     pub(crate) fn set_bitrate(&mut self, bps: f64) {
         self.config.bitrate_bps = bps;
-        self.rate.set_target_bps(bps);
+        self.rate.set_target_bps(parameter_target(&self.config));
         self.all_bytes.limit = 1.1 * bps * 10.0;
+        self.patch_meter.limit = patch_window_limit(&self.config);
     }
 
     pub(crate) fn set_max_packet_bytes(&mut self, bytes: usize) {
@@ -309,6 +449,10 @@ impl Stream {
 
     pub(crate) fn take_reconstructed(&mut self) -> Vec<(u64, Vec<f32>)> {
         std::mem::take(&mut self.reconstructed)
+    }
+
+    pub(crate) fn take_reference_pictures(&mut self) -> Vec<(u64, Frame)> {
+        std::mem::take(&mut self.reference_pictures)
     }
 
     /// Frames a packet: its bytes, its slot, whether it must arrive. Packets after the
@@ -349,7 +493,7 @@ impl Stream {
     }
 
     /// Sends `frame` as the reference texture at the chosen quality, or the best that
-    /// fits the budget; returns the packet's bytes.
+    /// fits the budget; returns the packet's bytes and the texture the decoder decodes.
     /// `at_frame`: taken at the decoded state of this frame (codec 2), not the base's.
     fn write_texture(
         &mut self,
@@ -357,7 +501,7 @@ impl Stream {
         apart: bool,
         at_frame: bool,
         out: &mut VecDeque<EncodedPacket>,
-    ) -> Result<u64, EncoderError> {
+    ) -> Result<(u64, Frame), EncoderError> {
         let (q, data) = match self.config.texture_quality {
             Some(q) => (q, encode_texture(frame, q)?),
             None => {
@@ -370,7 +514,8 @@ impl Stream {
             // The start-up texture's (`texture_bytes` is its size).
             self.texture_quality = q;
         }
-        self.emit_as(
+        let decoded = decode_texture(&data, frame.width(), frame.height())?;
+        let n = self.emit_as(
             Packet::ReferenceTexture(ReferenceTexture {
                 codec: if at_frame {
                     texture_codec::JPEG_PLANES_AT_FRAME
@@ -382,7 +527,8 @@ impl Stream {
             }),
             apart,
             out,
-        )
+        )?;
+        Ok((n, decoded))
     }
 
     /// Analyses and codes the next frame slot.
@@ -397,6 +543,22 @@ impl Stream {
     ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
         if let Some(pending) = self.pending_reference.take() {
             return self.push_reference(frame, pending, out);
+        }
+        if std::mem::take(&mut self.back_to_whole_texture) && self.synth.has_reference(1) {
+            if self.synth.current_reference() != 0 {
+                let n = self.emit(
+                    Packet::UseReference {
+                        frame_index: self.frames,
+                        reference: 0,
+                    },
+                    out,
+                )?;
+                self.patch_meter.add(self.frames, n * 8);
+                self.patch_bytes += n;
+                self.reference_switches += 1;
+            }
+            self.synth.forget_patched_reference()?;
+            self.reference_psnr[1] = f64::NAN;
         }
         let mut analysis = self.estimator.analyse(frame)?;
         if analysis.residual.is_finite() {
@@ -431,7 +593,19 @@ impl Stream {
             self.previous_good = false;
         } else {
             self.last_good.clone_from(&x);
+            let steady = self.previous_good;
             self.previous_good = true;
+            if steady {
+                if let Some(budget) = self.patch_budget(frame, &x, out)? {
+                    if let Some(decoded) = self.push_with_patch(frame, &x, budget, out)? {
+                        self.last_good = decoded;
+                        self.send_tracking_signals(out)?;
+                        self.frames += 1;
+                        self.last_parameters.clone_from(&x);
+                        return Ok((analysis, x));
+                    }
+                }
+            }
         }
         self.rate.encode(&mut self.params, &x)?;
         self.drain(out)?;
@@ -647,7 +821,13 @@ impl Stream {
     ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
         let x = self.coded_vector(&pending.fit);
         let slot = self.frames;
-        let n = self.write_texture(frame, pending.recovery, true, out)?;
+        let (n, texture) = self.write_texture(frame, pending.recovery, true, out)?;
+        // A texture sent inside the windows is a texture update: its bits come out of
+        // the patches' budget.
+        if !pending.recovery {
+            self.patch_meter.add(slot, n * 8);
+            self.patch_tokens -= n as f64 * 8.0;
+        }
         self.recalibration_texture_bytes += n;
         if pending.recovery {
             self.recovery_texture_bytes += n;
@@ -663,18 +843,13 @@ impl Stream {
             .ok_or_else(|| {
                 EncoderError::Settings("the reference frame's Refresh is missing".into())
             })?;
-        // The tracker's reference is what the decoder draws: this frame at its decoded
-        // state.
-        self.estimator = estimator(
-            self.config.estimator,
-            AnalysisSetup {
-                model: self.model.clone(),
-                camera: self.camera,
-                reference: frame.clone(),
-                calibration: self.state_of(&decoded),
-                units: self.config.units.clone(),
-            },
-        )?;
+        let state = self.synth.drawn_state(&decoded);
+        self.synth.set_reference(texture.clone(), &state)?;
+        self.reference_psnr = [f64::NAN; 2];
+        if self.keep_reconstructed {
+            self.reference_pictures.push((slot, texture));
+        }
+        self.rebase_estimator(frame, &decoded)?;
         self.last_good.clone_from(&decoded);
         self.previous_good = true;
         self.frames += 1;
@@ -686,6 +861,216 @@ impl Stream {
             event: None,
         };
         Ok((analysis, x))
+    }
+
+    /// The tracker's reference becomes what the decoder now draws from: `frame` at its
+    /// decoded state `decoded`.
+    fn rebase_estimator(&mut self, frame: &Frame, decoded: &[f32]) -> Result<(), EncoderError> {
+        self.estimator = estimator(
+            self.config.estimator,
+            AnalysisSetup {
+                model: self.model.clone(),
+                camera: self.camera,
+                reference: frame.clone(),
+                calibration: self.state_of(decoded),
+                units: self.config.units.clone(),
+            },
+        )?;
+        Ok(())
+    }
+
+    /// Builds up the patch budget by one frame; the bytes a patch may have now, if one
+    /// is due (its budget has built up and the 10-s windows have room).
+    /// At a probe frame, the decoder's picture is drawn from each reference it keeps
+    /// and, if the other one shows the face clearly better, a UseReference packet goes
+    /// out (SPEC §4.8): the face back in the start-up pose, or a patch that did not
+    /// hold up.
+    fn patch_budget(
+        &mut self,
+        frame: &Frame,
+        x: &[f32],
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<Option<usize>, EncoderError> {
+        let t = self.config.texture_updates;
+        let rate = patch_rate(&self.config);
+        if rate <= 0.0 || self.pending_reference.is_some() {
+            return Ok(None);
+        }
+        let per_frame = 1.1 * rate / self.config.format.fps_f64();
+        let cap = patch_cap_bits(&self.config);
+        self.patch_tokens = (self.patch_tokens + per_frame).min(cap);
+        let room = self.patch_meter.limit - self.patch_meter.sum_at(self.frames) as f64;
+        let bytes = (room.min(self.patch_tokens) / 8.0).floor() as usize;
+        if !self.frames.is_multiple_of(PATCH_PROBE_FRAMES) {
+            return Ok(None);
+        }
+        let state = self.synth.drawn_state(x);
+        let Some(rect) = self.face_box(&state)? else {
+            return Ok(None);
+        };
+        let mut psnr = self.probe_psnr(frame, x, rect)?;
+        let current = self.synth.current_reference();
+        let other = 1 - current;
+        if self.synth.has_reference(other) {
+            self.synth.use_reference(other)?;
+            let other_psnr = self.probe_psnr(frame, x, rect)?;
+            if other_psnr > psnr + REFERENCE_SWITCH_DB {
+                let n = self.emit(
+                    Packet::UseReference {
+                        frame_index: self.frames,
+                        reference: other as u8,
+                    },
+                    out,
+                )?;
+                self.patch_meter.add(self.frames, n * 8);
+                self.patch_tokens -= n as f64 * 8.0;
+                self.reference_switches += 1;
+                self.patch_bytes += n;
+                psnr = other_psnr;
+            } else {
+                self.synth.use_reference(current)?;
+            }
+        }
+        let current = self.synth.current_reference();
+        if self.reference_psnr[current].is_nan() {
+            // The start-up texture's frame: the first probe stands for it.
+            self.reference_psnr[current] = psnr;
+        }
+        if self.frames < self.patch_retry_at || bytes < t.min_patch_bytes {
+            return Ok(None);
+        }
+        // Worth a patch: the decoder's picture of this frame (drawn here as it will be
+        // there) fell far below the reference's own.
+        let drop = self.reference_psnr[current] - psnr;
+        let full = self.patch_tokens >= cap && drop >= t.full_drop_db;
+        Ok((full || drop >= t.urgent_drop_db).then_some(bytes))
+    }
+
+    /// The face-box luma PSNR of the decoder's picture of `x` (its current reference).
+    fn probe_psnr(
+        &mut self,
+        frame: &Frame,
+        x: &[f32],
+        rect: (usize, usize, usize, usize),
+    ) -> Result<f64, EncoderError> {
+        let picture = self.synth.render(x)?;
+        let probe = TexturePatch::between(frame, &picture, rect.0, rect.1, rect.2, rect.3)?;
+        Ok(box_psnr(box_squared_error(frame, &picture, &probe), &probe))
+    }
+
+    /// Codes the frame `x` as a Refresh with a texture patch of at most `budget` bytes
+    /// (packet included) before it: the residual of `frame` against the decoder's
+    /// picture of the frame, over the face's box (SPEC §4.2, codec 3). Returns the
+    /// decoded values, or None (nothing sent) when no patch fits.
+    fn push_with_patch(
+        &mut self,
+        frame: &Frame,
+        x: &[f32],
+        budget: usize,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<Option<Vec<f32>>, EncoderError> {
+        let slot = self.frames;
+        let state = self.synth.drawn_state(x);
+        let Some((bx, by, bw, bh)) = self.face_box(&state)? else {
+            return Ok(None);
+        };
+        // The patch is coded against the decoded state's picture, which is the
+        // Refresh's: its values are exact (no prediction), so they are known first.
+        let mut refresh = self.params.clone();
+        let mut rate = self.rate.clone();
+        if rate.encode_anchor(&mut refresh, x)?.is_none() {
+            return Ok(None);
+        }
+        let known = refresh.take_reconstructed();
+        let Some(decoded) = known
+            .iter()
+            .find(|(n, _)| *n == slot)
+            .map(|(_, v)| v.clone())
+        else {
+            return Ok(None);
+        };
+        let predicted = self.synth.render_for_reference(&decoded)?;
+        let residual = TexturePatch::between(frame, &predicted, bx, by, bw, bh)?;
+        let data_budget = budget.saturating_sub(TEXTURE_PACKET_OVERHEAD);
+        let Some(data) = finest_patch_within(&residual, data_budget)? else {
+            return Ok(None);
+        };
+        let patch = decode_patch(&data, frame.width(), frame.height())?;
+        // What the decoder will draw: the prediction plus the patch (SPEC §4.2's codec 3,
+        // as `Synthesizer::patch_reference` does it).
+        let mut picture = predicted.clone();
+        patch.apply(&mut picture)?;
+        let before = box_squared_error(frame, &predicted, &patch);
+        let after = box_squared_error(frame, &picture, &patch);
+        let gain_db = 10.0 * (before / after.max(1.0)).log10();
+        if gain_db < self.config.texture_updates.min_gain_db {
+            // Not worth its bits (the warp still shows the face): look again later.
+            self.patch_retry_at = slot + PATCH_RETRY_FRAMES;
+            return Ok(None);
+        }
+        let reference_state = self.synth.drawn_state(&decoded);
+        self.synth
+            .set_patched_reference(picture.clone(), &reference_state)?;
+        let n = self.emit(
+            Packet::ReferenceTexture(ReferenceTexture {
+                codec: texture_codec::RESIDUAL_PATCH,
+                frame_index: slot,
+                data,
+            }),
+            out,
+        )?;
+        self.patch_meter.add(slot, n * 8);
+        self.patch_tokens -= n as f64 * 8.0;
+        self.patch_bytes += n;
+        self.patches += 1;
+        // The Refresh itself, now for real (the same values: the coder is deterministic).
+        self.params = refresh;
+        self.rate = rate;
+        self.drain(out)?;
+        if self.keep_reconstructed {
+            self.reconstructed.extend(known);
+            self.reference_pictures.push((slot, picture));
+        }
+        self.reference_psnr[1] = box_psnr(after, &patch);
+        // The tracker keeps its reference: re-anchoring it on each patched frame
+        // inherited that frame's tracking error (foreman_cif lost 2.3 dB at 1000 bit/s).
+        Ok(Some(decoded))
+    }
+
+    /// The box a patch covers for `state`: the projected face with a margin, in the
+    /// frame; None when the face is not in it.
+    fn face_box(
+        &self,
+        state: &FaceState,
+    ) -> Result<Option<(usize, usize, usize, usize)>, EncoderError> {
+        let face = candide::ShapedFace::new(&self.model, &state.shape)?;
+        let mut points = Vec::new();
+        face.project(&self.camera, &state.pose, &state.animation, &mut points)?;
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for (p, &used) in points.iter().zip(&self.model.used_vertices) {
+            if used {
+                x0 = x0.min(p.position.x);
+                y0 = y0.min(p.position.y);
+                x1 = x1.max(p.position.x);
+                y1 = y1.max(p.position.y);
+            }
+        }
+        let (w, h) = (
+            self.config.format.width as f64,
+            self.config.format.height as f64,
+        );
+        let (mx, my) = ((x1 - x0) * PATCH_MARGIN, (y1 - y0) * PATCH_MARGIN);
+        let (x0, y0) = ((x0 - mx).max(0.0), (y0 - my).max(0.0));
+        let (x1, y1) = ((x1 + mx).min(w), (y1 + my).min(h));
+        if !(x1 - x0 >= 8.0 && y1 - y0 >= 8.0) {
+            return Ok(None);
+        }
+        Ok(Some((
+            x0 as usize,
+            y0 as usize,
+            (x1 - x0).ceil() as usize,
+            (y1 - y0).ceil() as usize,
+        )))
     }
 
     /// Emits the packets made; returns the frames whose decoded values became known.
@@ -752,6 +1137,9 @@ impl Stream {
             window_10s_limit_bits: self.all_bytes.limit,
             window_10s_violations: self.all_bytes.violations,
             recovery_texture_bytes: self.recovery_texture_bytes,
+            patch_bytes: self.patch_bytes,
+            patches: self.patches,
+            reference_switches: self.reference_switches,
             tracking_loss_frames: self.lost_frames,
             recalibrations: self.recalibrations,
             mesh_shown_frames: self.mesh_shown_frames,

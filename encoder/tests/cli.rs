@@ -159,7 +159,11 @@ fn raw_input_with_size_from_the_name_encodes_with_stats() {
     assert_eq!(s["frames"], 10);
     assert_eq!(s["fps"], 30.0);
     let num = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("stats lack {k}"));
-    let total = num("header_bytes") * 8.0 + num("texture_bytes") * 8.0 + num("parameter_bits");
+    // The stream: header, start-up texture, parameter packets and texture updates.
+    let total = num("header_bytes") * 8.0
+        + num("texture_bytes") * 8.0
+        + num("parameter_bits")
+        + num("patch_bytes") * 8.0;
     assert_eq!(total, bytes.len() as f64 * 8.0);
     let seconds = 10.0 / 30.0;
     assert!((num("total_bitrate_bps") - bytes.len() as f64 * 8.0 / seconds).abs() < 1e-6);

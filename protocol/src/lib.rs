@@ -25,6 +25,7 @@ mod csv;
 mod error;
 mod packet;
 mod params;
+mod patch;
 mod quant;
 mod rate;
 mod session;
@@ -43,6 +44,9 @@ pub use packet::{
 pub use params::{
     DecoderEvent, FrameControl, FrameKind, FrameOrigin, PacketConfig, ParameterDecoder,
     ParameterEncoder, PushReport, Trial, MIN_PACKET_BYTES,
+};
+pub use patch::{
+    decode_patch, encode_patch, patch_step, ResidualPlane, TexturePatch, MAX_STEP_INDEX,
 };
 pub use quant::{knob_factor, QuantTable, MAX_Q, POSE_COUNT};
 pub use rate::{RateConfig, RateController, RateReport};

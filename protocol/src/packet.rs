@@ -17,7 +17,7 @@ pub const MAGIC: [u8; 4] = *b"FCDC";
 /// Major version: a decoder refuses any other.
 pub const VERSION_MAJOR: u8 = 1;
 /// Minor version: additions only (new packet types, trailing payload fields).
-pub const VERSION_MINOR: u8 = 1;
+pub const VERSION_MINOR: u8 = 2;
 
 /// Packet type bytes (SPEC.md §3, table 1).
 pub mod kind {
@@ -33,6 +33,8 @@ pub mod kind {
     pub const END: u8 = 0x48;
     /// Version 1.1: whether the encoder tracks the face from a frame on.
     pub const TRACKING: u8 = 0x49;
+    /// Version 1.2: which reference the frames are drawn from, from a frame on.
+    pub const USE_REFERENCE: u8 = 0x4A;
     /// Bit 6: the packet carries CRC-16 instead of CRC-32.
     pub const SHORT_CHECK: u8 = 0x40;
     /// Bit 7: reserved, must be 0.
@@ -380,6 +382,10 @@ pub mod texture_codec {
     /// The same data, taken at the decoded state of the packet's frame (SPEC §4.2,
     /// version 1.1): a new reference without a Recalibration.
     pub const JPEG_PLANES_AT_FRAME: u8 = 2;
+    /// A residual over a rectangle (`crate::TexturePatch`), added to the decoder's
+    /// picture of the packet's frame, which becomes the reference at its decoded state
+    /// (SPEC §4.2, version 1.2).
+    pub const RESIDUAL_PATCH: u8 = 3;
 }
 
 /// The reference frame the decoder textures the model with (SPEC.md §4.2).
@@ -442,6 +448,13 @@ pub enum Packet {
         frame_index: u64,
         lost: bool,
     },
+    /// From `frame_index` on, the frames are drawn from reference `reference`: 0 the
+    /// last whole texture (codec 1 or 2), 1 the last patched picture (codec 3) (SPEC.md
+    /// §4.8).
+    UseReference {
+        frame_index: u64,
+        reference: u8,
+    },
     /// Reserved (0x06): payload kept as is for later texture-update work.
     NewReference(Vec<u8>),
     /// Reserved (0x07): payload kept as is for later texture-update work.
@@ -469,6 +482,7 @@ impl Packet {
             Packet::Parameters(_) => kind::PARAMETERS,
             Packet::End { .. } => kind::END,
             Packet::Tracking { .. } => kind::TRACKING,
+            Packet::UseReference { .. } => kind::USE_REFERENCE,
             Packet::NewReference(_) => kind::NEW_REFERENCE,
             Packet::RegionPatch(_) => kind::REGION_PATCH,
             Packet::Unknown { kind, .. } => *kind,
@@ -520,6 +534,13 @@ impl Packet {
             Packet::Tracking { frame_index, lost } => {
                 w.varint(*frame_index);
                 w.u8(u8::from(*lost));
+            }
+            Packet::UseReference {
+                frame_index,
+                reference,
+            } => {
+                w.varint(*frame_index);
+                w.u8(*reference);
             }
             Packet::NewReference(b) | Packet::RegionPatch(b) => w.bytes(b),
             Packet::Unknown { payload, .. } => w.bytes(payload),
@@ -654,6 +675,20 @@ impl Packet {
                     }
                 };
                 Packet::Tracking { frame_index, lost }
+            }
+            kind::USE_REFERENCE => {
+                let frame_index = r.varint_max("frame index", MAX_FRAME_INDEX)?;
+                let reference = r.u8("reference")?;
+                if reference > 1 {
+                    return Err(ProtocolError::invalid(
+                        "UseReference",
+                        "reference other than 0 or 1",
+                    ));
+                }
+                Packet::UseReference {
+                    frame_index,
+                    reference,
+                }
             }
             kind::NEW_REFERENCE => Packet::NewReference(r.rest().to_vec()),
             kind::REGION_PATCH => Packet::RegionPatch(r.rest().to_vec()),

@@ -195,6 +195,16 @@ impl RateController {
     /// Picks the frame's control: Refresh when due and affordable, else the option
     /// minimising D + λR among skip and every knob that fits the window cap.
     pub fn decide(&mut self, enc: &ParameterEncoder, x: &[f32]) -> Result<FrameControl> {
+        self.decide_with(enc, x, true)
+    }
+
+    /// [`Self::decide`], with or without the choice of skipping the frame.
+    fn decide_with(
+        &mut self,
+        enc: &ParameterEncoder,
+        x: &[f32],
+        may_skip: bool,
+    ) -> Result<FrameControl> {
         let open = self.fill_bucket(enc);
         let open_or_new = if open > 0.0 {
             open
@@ -256,7 +266,7 @@ impl RateController {
 
         let skip = enc.trial(x, FrameControl::skip())?;
         // Low delay: the last frame of a packet is coded when the window allows.
-        let skip_cost = if left == 0 && self.config.anchor_packet_ends {
+        let skip_cost = if !may_skip || (left == 0 && self.config.anchor_packet_ends) {
             f64::INFINITY
         } else {
             skip.distortion + lambda * skip.bits
@@ -285,6 +295,25 @@ impl RateController {
         self.bucket = filled.min(self.bucket_cap + open);
         self.report.capped_bits += filled - self.bucket;
         open
+    }
+
+    /// Codes `x` now, not skipped (its values known at once, which a texture patch
+    /// taken at this frame needs), at the knob [`Self::decide`] would choose among the
+    /// coded ones; predicted, a fraction of a Refresh's cost. None, and nothing coded,
+    /// when no coded frame fits the window's room (the controller's state has moved:
+    /// call it on a copy).
+    pub fn encode_anchor(
+        &mut self,
+        enc: &mut ParameterEncoder,
+        x: &[f32],
+    ) -> Result<Option<PushReport>> {
+        let control = self.decide_with(enc, x, false)?;
+        if control.kind == FrameKind::Skip {
+            return Ok(None);
+        }
+        let report = enc.push(x, control)?;
+        self.record(control, &report);
+        Ok(Some(report))
     }
 
     /// Codes `x` as a Refresh now, whatever the window: a reference texture taken at

@@ -5,6 +5,7 @@
 use crate::error::{ProtocolError, Result};
 use crate::packet::{texture_codec, Header, Packet};
 use crate::params::{DecoderEvent, ParameterDecoder};
+use crate::patch::{decode_patch, TexturePatch};
 use crate::stream::StreamReader;
 use crate::texture::decode_texture;
 use candide::{Frame, Model};
@@ -22,6 +23,12 @@ pub enum StreamEvent {
         frame: Frame,
         at_frame: bool,
     },
+    /// A texture patch (codec 3): frame `frame_index`'s picture plus the patch becomes
+    /// the reference, taken at that frame's decoded state.
+    Patch {
+        frame_index: u64,
+        patch: TexturePatch,
+    },
     /// A frame's parameters, a concealment, a recalibration, the end (see DecoderEvent).
     Parameters(DecoderEvent),
     /// Damage that was skipped (corrupt bytes, a texture that does not decode, a
@@ -29,6 +36,8 @@ pub enum StreamEvent {
     Damaged(ProtocolError),
     /// The encoder lost the face (`lost`) or tracks it again from this frame on.
     Tracking { frame_index: u64, lost: bool },
+    /// From this frame on the frames are drawn from reference `reference` (SPEC §4.8).
+    UseReference { frame_index: u64, reference: u8 },
     /// A packet this decoder does not act on (NewReference, RegionPatch, unknown types).
     Other(Packet),
 }
@@ -189,6 +198,16 @@ impl StreamDecoder {
                     )));
                     return Ok(());
                 };
+                if t.codec == texture_codec::RESIDUAL_PATCH {
+                    match decode_patch(&t.data, h.width as usize, h.height as usize) {
+                        Ok(patch) => out.push(StreamEvent::Patch {
+                            frame_index: t.frame_index,
+                            patch,
+                        }),
+                        Err(e) => out.push(StreamEvent::Damaged(e)),
+                    }
+                    return Ok(());
+                }
                 let at_frame = t.codec == texture_codec::JPEG_PLANES_AT_FRAME;
                 if t.codec != texture_codec::JPEG_PLANES && !at_frame {
                     out.push(StreamEvent::Damaged(ProtocolError::Texture(format!(
@@ -216,6 +235,13 @@ impl StreamDecoder {
             Packet::Tracking { frame_index, lost } => {
                 out.push(StreamEvent::Tracking { frame_index, lost })
             }
+            Packet::UseReference {
+                frame_index,
+                reference,
+            } => out.push(StreamEvent::UseReference {
+                frame_index,
+                reference,
+            }),
             other => out.push(StreamEvent::Other(other)),
         }
         Ok(())

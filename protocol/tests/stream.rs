@@ -50,6 +50,10 @@ fn sample_packets(model: &Model) -> Vec<Packet> {
         frame_index: 55,
         lost: false,
     });
+    packets.push(Packet::UseReference {
+        frame_index: 58,
+        reference: 1,
+    });
     packets.push(Packet::NewReference(vec![1, 2, 3]));
     packets.push(Packet::RegionPatch(vec![]));
     packets.push(Packet::Unknown {
@@ -436,6 +440,22 @@ fn a_tracking_state_other_than_0_or_1_is_invalid() {
     .unwrap();
     // type, length 2, frame 7, state 1, CRC-16: set the state to 2 and fix the check.
     assert_eq!(&bytes[..4], &[kind::TRACKING, 2, 7, 1]);
+    bytes[3] = 2;
+    let crc = facecodec_protocol::crc16(&bytes[..4]);
+    bytes[4..6].copy_from_slice(&crc.to_le_bytes());
+    assert!(decode_packet(&bytes).is_err());
+}
+
+/// A UseReference packet (SPEC §4.8) naming a reference other than 0 or 1 is damage.
+#[test]
+fn a_reference_other_than_0_or_1_is_invalid() {
+    let mut bytes = Packet::UseReference {
+        frame_index: 7,
+        reference: 1,
+    }
+    .to_bytes()
+    .unwrap();
+    assert_eq!(&bytes[..4], &[kind::USE_REFERENCE, 2, 7, 1]);
     bytes[3] = 2;
     let crc = facecodec_protocol::crc16(&bytes[..4]);
     bytes[4..6].copy_from_slice(&crc.to_le_bytes());

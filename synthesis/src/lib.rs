@@ -29,6 +29,8 @@ pub enum SynthesisError {
         "{got} shape values, the model has {expected} shape units: the stream does not fit the model"
     )]
     Shape { got: usize, expected: usize },
+    #[error("{0}")]
+    Patch(facecodec_protocol::ProtocolError),
     #[error("texture is {got_width}x{got_height}, the stream is {width}x{height}")]
     TextureSize {
         got_width: usize,

@@ -4,7 +4,7 @@ use crate::parameters::state_from_parameters;
 use crate::plausible::Plausibility;
 use crate::SynthesisError;
 use candide::{Auv, Camera, FaceState, Frame, ImagePoint, Mask, Model, Renderer, ShapedFace};
-use facecodec_protocol::Header;
+use facecodec_protocol::{Header, TexturePatch};
 use glam::DVec2;
 
 /// Renders Candide textured with a reference frame, for one stream's geometry (camera,
@@ -24,6 +24,10 @@ pub struct Synthesizer {
     texture: Option<Frame>,
     /// The texture's vertex positions (the state it was taken at).
     source: Vec<DVec2>,
+    /// The references kept (SPEC §4.8): 0 the last whole texture, 1 the last patched
+    /// picture, each with the state it was taken at; and the one drawn from.
+    kept: [Option<(Frame, FaceState)>; 2],
+    current: usize,
     /// A flat grey stand-in for a texture that never came (not a texture).
     grey: Option<Frame>,
     target: Vec<ImagePoint>,
@@ -47,6 +51,8 @@ impl Synthesizer {
             base: Vec::new(),
             texture: None,
             source: Vec::new(),
+            kept: [None, None],
+            current: 0,
             grey: None,
             target: Vec::new(),
             bounds: Plausibility::new(&header.camera, w, h, &header.base, &header.aus),
@@ -71,6 +77,8 @@ impl Synthesizer {
             self.texture = None;
             self.grey = None;
             self.source.clear();
+            self.kept = [None, None];
+            self.current = 0;
         }
         self.camera = header.camera;
         self.units = header.aus.clone();
@@ -147,12 +155,54 @@ impl Synthesizer {
         self.set_reference(texture, &state)
     }
 
-    /// `texture` becomes the reference, taken at `state`.
+    /// `texture` becomes the reference, taken at `state` (reference 0 of SPEC §4.8; the
+    /// last patched picture is dropped).
     pub fn set_reference(
         &mut self,
         texture: Frame,
         state: &FaceState,
     ) -> Result<(), SynthesisError> {
+        self.bind(texture.clone(), state)?;
+        self.kept = [Some((texture, state.clone())), None];
+        self.current = 0;
+        Ok(())
+    }
+
+    /// Which reference frames are drawn from (SPEC §4.8): 0 the last whole texture, 1
+    /// the last patched picture.
+    pub fn current_reference(&self) -> usize {
+        self.current
+    }
+
+    /// Drops reference 1 (the encoder, for a receiver that joined after it: the next
+    /// patch must mean the same to both); frames are drawn from reference 0.
+    pub fn forget_patched_reference(&mut self) -> Result<(), SynthesisError> {
+        self.use_reference(0)?;
+        self.kept[1] = None;
+        Ok(())
+    }
+
+    /// Whether reference `index` is kept.
+    pub fn has_reference(&self, index: usize) -> bool {
+        self.kept.get(index).is_some_and(Option::is_some)
+    }
+
+    /// Draws from reference `index` from now on; false (nothing changes) if it is not
+    /// kept.
+    pub fn use_reference(&mut self, index: usize) -> Result<bool, SynthesisError> {
+        if index == self.current {
+            return Ok(self.has_reference(index));
+        }
+        let Some(Some((texture, state))) = self.kept.get(index).cloned() else {
+            return Ok(false);
+        };
+        self.bind(texture, &state)?;
+        self.current = index;
+        Ok(true)
+    }
+
+    /// The texture and its vertex positions that frames are drawn from.
+    fn bind(&mut self, texture: Frame, state: &FaceState) -> Result<(), SynthesisError> {
         if (texture.width(), texture.height()) != (self.width, self.height) {
             return Err(SynthesisError::TextureSize {
                 got_width: texture.width(),
@@ -165,6 +215,45 @@ impl Synthesizer {
         self.source = face.project_positions(&self.camera, state)?;
         self.texture = Some(texture);
         Ok(())
+    }
+
+    /// The picture of `values` with `patch` added becomes the reference, taken at the
+    /// state drawn for `values` (SPEC §4.2, codec 3); returns that picture, which is
+    /// what the frame shows.
+    pub fn patch_reference(
+        &mut self,
+        values: &[f32],
+        patch: &TexturePatch,
+    ) -> Result<Frame, SynthesisError> {
+        let mut picture = self.render_for_reference(values)?;
+        patch.apply(&mut picture).map_err(SynthesisError::Patch)?;
+        let state = self.drawn_state(values);
+        self.set_patched_reference(picture.clone(), &state)?;
+        Ok(picture)
+    }
+
+    /// A patched picture taken at `state` becomes reference 1 (SPEC §4.8) and is drawn
+    /// from; reference 0 stays.
+    pub fn set_patched_reference(
+        &mut self,
+        picture: Frame,
+        state: &FaceState,
+    ) -> Result<(), SynthesisError> {
+        self.bind(picture.clone(), state)?;
+        self.kept[1] = Some((picture, state.clone()));
+        self.current = 1;
+        Ok(())
+    }
+
+    /// The picture of `values` that a patch is added to (SPEC §4.2, codec 3): drawn as
+    /// [`Self::render`] does but with Catmull-Rom look-ups, because it becomes the next
+    /// reference and is resampled again (bilinear twice loses detail every generation).
+    pub fn render_for_reference(&mut self, values: &[f32]) -> Result<Frame, SynthesisError> {
+        let state = self.drawn_state(values);
+        self.renderer.set_sharp(true);
+        let picture = self.render_state(&state, None);
+        self.renderer.set_sharp(false);
+        picture
     }
 
     /// The state [`Self::render`] draws for a parameter vector: clamped into the

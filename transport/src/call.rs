@@ -4,7 +4,14 @@
 //! following the path.
 
 use crate::wire::{DatagramHeader, Message, TRANSPORT_VERSION};
+use facecodec_protocol::{read_varint, texture_codec};
 use std::time::Duration;
+
+/// The codec byte of a ReferenceTexture packet: the first of its payload.
+fn texture_codec_of(packet: &[u8]) -> Option<u8> {
+    let (_, length_bytes) = read_varint(packet.get(1..)?)?;
+    packet.get(1 + length_bytes).copied()
+}
 
 const HEADER: u8 = 0x01;
 const TEXTURE: u8 = 0x02;
@@ -86,6 +93,11 @@ impl CallState {
 
     fn remember(&mut self, packet: &[u8]) {
         let kind = packet.first().copied().unwrap_or(0);
+        // A texture patch (codec 3) is drawn on its frame's picture, which a newcomer
+        // never shows: the whole texture before it is what it needs (SPEC §4.2).
+        if kind == TEXTURE && texture_codec_of(packet) == Some(texture_codec::RESIDUAL_PATCH) {
+            return;
+        }
         match kind {
             HEADER => self.replay.clear(),
             TEXTURE | RECALIBRATION => self.replay.retain(|p| p.first() != Some(&kind)),
@@ -293,6 +305,8 @@ mod tests {
         c.offline(&packet(RECALIBRATION, 1), true, s(3));
         c.offline(&packet(RECALIBRATION, 2), true, s(4));
         c.offline(&packet(TEXTURE, 2), true, s(4));
+        // A patch after it is no texture a newcomer can draw from.
+        c.offline(&packet(TEXTURE, texture_codec::RESIDUAL_PATCH), true, s(5));
         let (messages, join) = c.connected();
         assert!(join);
         assert!(c.take_backlog().is_empty());

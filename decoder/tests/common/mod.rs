@@ -24,6 +24,8 @@ pub struct Encoded {
     pub stats: EncodeStats,
     /// What the encoder says the decoder will show, per frame.
     pub reconstructed: Vec<(u64, Vec<f32>)>,
+    /// The pictures of the new references (patched frames), as the encoder drew them.
+    pub reference_pictures: Vec<(u64, Frame)>,
     /// The packets, as the encoder gave them.
     pub packets: Vec<facecodec_encoder::EncodedPacket>,
 }
@@ -31,27 +33,40 @@ pub struct Encoded {
 /// The committed clip through the library encoder, with the committed calibration
 /// (what `encode --calibration` does).
 pub fn encode_clip(bitrate: f64) -> Encoded {
+    encode_frames(&clip_frames(), bitrate, |_| {})
+}
+
+/// `frames` (the committed clip's size and rate, its calibration) through the library
+/// encoder at `bitrate`, the configuration changed by `tweak` first.
+pub fn encode_frames(
+    frames: &[Frame],
+    bitrate: f64,
+    tweak: impl FnOnce(&mut EncoderConfig),
+) -> Encoded {
     let model = Model::candide3();
     let calibration = Calibration::read(&fixture(CLIP_CALIBRATION), &model).unwrap();
-    let mut source =
-        FileSource::open(fixture(CLIP).to_str().unwrap(), RawOptions::default()).unwrap();
+    let source = FileSource::open(fixture(CLIP).to_str().unwrap(), RawOptions::default()).unwrap();
     let mut config = EncoderConfig::new(source.format());
     config.bitrate_bps = bitrate;
-    config.frame_count = source.frame_count();
+    config.frame_count = Some(frames.len() as u64);
     config.calibration = Some(calibration);
+    tweak(&mut config);
     let mut encoder = Encoder::new(model, config).unwrap();
     encoder.keep_reconstructed(true);
     let mut packets = Vec::new();
-    while let Some(f) = source.next_frame().unwrap() {
-        encoder.send_frame(f).unwrap();
+    let mut reference_pictures = Vec::new();
+    for f in frames {
+        encoder.send_frame(f.clone()).unwrap();
         while let Some(p) = encoder.receive_packet() {
             packets.push(p);
         }
+        reference_pictures.extend(encoder.take_reference_pictures());
     }
     let stats = encoder.flush().unwrap();
     while let Some(p) = encoder.receive_packet() {
         packets.push(p);
     }
+    reference_pictures.extend(encoder.take_reference_pictures());
     let mut bytes = facecodec_protocol::signature().to_vec();
     for p in &packets {
         bytes.extend(&p.data);
@@ -60,8 +75,23 @@ pub fn encode_clip(bitrate: f64) -> Encoded {
         bytes,
         stats,
         reconstructed: encoder.take_reconstructed(),
+        reference_pictures,
         packets,
     }
+}
+
+/// The committed clip forwards, backwards, forwards … (`frames` in all): a face that
+/// comes back to its start-up pose, as long as asked, with no cut.
+pub fn clip_back_and_forth(frames: usize) -> Vec<Frame> {
+    let clip = clip_frames();
+    let n = clip.len();
+    (0..frames)
+        .map(|k| {
+            let period = 2 * (n - 1);
+            let phase = k % period;
+            clip[if phase < n { phase } else { period - phase }].clone()
+        })
+        .collect()
 }
 
 #[derive(Default)]

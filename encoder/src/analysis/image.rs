@@ -1,6 +1,6 @@
 //! Luminance images for analysis: f32 planes with Sobel gradients, and pyramids.
 
-use candide::frame::truncate_coordinate;
+use candide::frame::{catmull_rom, truncate_coordinate};
 use candide::Plane;
 
 /// One f32 image with its Sobel gradients (per pixel, i.e. the Sobel sums / 8).
@@ -242,19 +242,6 @@ impl GradientImage {
         let (i, w) = self.bilinear(x, y);
         self.interpolate(&self.value, i, w)
     }
-}
-
-/// Catmull-Rom weights of the 4 taps around a fractional offset `t` in [0, 1).
-#[inline]
-fn catmull_rom(t: f32) -> [f32; 4] {
-    let t2 = t * t;
-    let t3 = t2 * t;
-    [
-        0.5 * (-t3 + 2.0 * t2 - t),
-        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
-        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
-        0.5 * (t3 - t2),
-    ]
 }
 
 /// A coarse-to-fine pyramid: level 0 is full size, each next level half the size.

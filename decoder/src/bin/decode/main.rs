@@ -71,6 +71,7 @@ impl Sinks {
                 self.values.push((f.index, f.values));
                 return Ok(Some((f.index, f.frame)));
             }
+            Decoded::Notice(n) if n.is_routine() => {}
             Decoded::Notice(n) => eprintln!("decode: {n}"),
         }
         Ok(None)
@@ -417,6 +418,8 @@ fn decode(
         implausible_frames: summary.implausible_frames,
         recalibrations: summary.recalibrations,
         new_references: summary.new_references,
+        patches: summary.patches,
+        reference_switches: summary.reference_switches,
         face_lost_frames: summary.face_lost_frames,
         decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),
         parameter_checksum: format!(

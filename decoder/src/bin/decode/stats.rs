@@ -23,6 +23,9 @@ pub struct DecodeStats {
     /// Recalibrations applied, and reference textures taken at a frame's state (codec 2).
     pub recalibrations: u64,
     pub new_references: u64,
+    /// Texture patches bound (codec 3) and switches between the references (SPEC §4.8).
+    pub patches: u64,
+    pub reference_switches: u64,
     /// Frames shown while the encoder said it had lost the face (the last good face
     /// held, or the mesh's fit).
     pub face_lost_frames: u64,

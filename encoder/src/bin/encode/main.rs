@@ -224,6 +224,7 @@ fn run(args: &Args) -> Result<(), Failure> {
     let mut config = EncoderConfig::new(format);
     config.bitrate_bps = args.bitrate;
     config.texture_quality = args.texture_quality;
+    config.texture_updates.share = args.texture_share;
     config.frame_count = capture.opened.frame_count;
     config.frame_reports = args.common.parameters.is_some() || args.overlay.is_some() || args.view;
     config.packet_interval_s = if args.low_delay {

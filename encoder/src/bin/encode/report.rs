@@ -18,6 +18,12 @@ pub fn summary(s: &EncodeStats) -> String {
         s.total_bitrate_bps,
         s.encode_fps.unwrap_or(0.0)
     );
+    if s.patches > 0 {
+        line += &format!(
+            "; {} texture patches ({} bytes), {} reference switches",
+            s.patches, s.patch_bytes, s.reference_switches
+        );
+    }
     if s.tracking_loss_frames > 0 {
         line += &format!(
             "; tracking lost on {} frames, {} recalibrations",

@@ -1,0 +1,213 @@
+//! Texture updates after the start-up texture (SPEC §4.2 codec 3, §4.8 UseReference):
+//! the closed loop, the rate rule, and what an older decoder makes of them.
+
+mod common;
+
+use common::*;
+use facecodec_decoder::Notice;
+use facecodec_encoder::{PacketKind, TextureUpdates};
+use facecodec_protocol::{texture_codec, Packet};
+
+/// The clip back and forth for 12 s: the face changes and comes back to its start-up
+/// pose, so that patches and switches back to the start-up texture both happen.
+fn long_encode(bitrate: f64) -> Encoded {
+    encode_frames(&clip_back_and_forth(360), bitrate, |_| {})
+}
+
+/// The closed loop: every patched frame the decoder shows is, bit for bit, the picture
+/// the encoder drew for it and keeps drawing from (the reference of the next frames);
+/// and after a switch back to the start-up texture the decoder draws from that texture.
+#[test]
+fn the_decoder_shows_exactly_the_pictures_the_encoder_drew() {
+    let encoded = long_encode(1000.0);
+    let s = &encoded.stats;
+    assert!(s.patches >= 2, "{} patches", s.patches);
+    assert!(
+        s.reference_switches >= 1,
+        "{} switches",
+        s.reference_switches
+    );
+    assert_eq!(encoded.reference_pictures.len() as u64, s.patches);
+    let d = decode_bytes(&encoded.bytes, 4096);
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.frames.len(), 360);
+    assert!(
+        !d.notices.iter().any(|n| matches!(n, Notice::Damaged(_))),
+        "{:?}",
+        d.notices
+    );
+    for ((n, r), (k, v)) in encoded
+        .reconstructed
+        .iter()
+        .zip(d.indices.iter().zip(&d.values))
+    {
+        assert_eq!(n, k);
+        assert_eq!(r, v, "frame {n}");
+    }
+    for (frame, picture) in &encoded.reference_pictures {
+        let shown = &d.frames[*frame as usize];
+        assert!(shown == picture, "frame {frame}: not the encoder's picture");
+        assert!(d.notices.contains(&Notice::Patched { frame: *frame }));
+    }
+    // A switch to reference 0 draws the start-up texture again: the frame is what a
+    // decoder that only ever had that texture draws.
+    let back: Vec<u64> = encoded
+        .packets
+        .iter()
+        .filter_map(|p| match p.packet {
+            Packet::UseReference {
+                frame_index,
+                reference: 0,
+            } => Some(frame_index),
+            _ => None,
+        })
+        .collect();
+    assert!(!back.is_empty(), "no switch back to the start-up texture");
+    let (header, texture) = header_and_texture(&encoded.bytes);
+    let mut plain =
+        facecodec_synthesis::Synthesizer::new(candide::Model::candide3(), &header).unwrap();
+    plain.set_texture(texture).unwrap();
+    for f in back {
+        let expected = plain.render(&d.values[f as usize]).unwrap();
+        assert!(d.frames[f as usize] == expected, "frame {f}");
+    }
+}
+
+/// The rate rule (SPEC §6.1), measured on the packets themselves: parameter packets in
+/// every 2-s window and every byte after the start-up texture in every 10-s window within
+/// the target + 10 %, the start-up texture within its 3 KB, at 300, 1000 and 2000 bit/s.
+#[test]
+fn texture_updates_keep_the_rate_rule() {
+    for bitrate in [300.0, 1000.0, 2000.0] {
+        let encoded = long_encode(bitrate);
+        let fps = 30.0;
+        let slots = 360usize;
+        let mut parameter_bits = vec![0u64; slots + 1];
+        let mut all_bits = vec![0u64; slots + 1];
+        let mut textures = encoded
+            .packets
+            .iter()
+            .filter(|p| p.kind == PacketKind::ReferenceTexture);
+        let start_up = textures.next().unwrap();
+        assert!(start_up.data.len() <= 3072, "{} bytes", start_up.data.len());
+        let mut after_start_up = false;
+        for p in &encoded.packets {
+            if std::ptr::eq(p, start_up) {
+                after_start_up = true;
+                continue;
+            }
+            if !after_start_up {
+                continue;
+            }
+            let slot = (p.frame as usize).min(slots);
+            let bits = p.data.len() as u64 * 8;
+            all_bits[slot] += bits;
+            if p.kind.is_parameter_stream() {
+                parameter_bits[slot] += bits;
+            }
+        }
+        let largest = |bits: &[u64], window: usize| {
+            (0..bits.len())
+                .map(|s| bits[s..(s + window).min(bits.len())].iter().sum::<u64>())
+                .max()
+                .unwrap_or(0) as f64
+        };
+        let two = largest(&parameter_bits, (2.0 * fps) as usize);
+        let ten = largest(&all_bits, (10.0 * fps) as usize);
+        assert!(two <= 1.1 * bitrate * 2.0, "{bitrate}: 2-s window {two}");
+        assert!(ten <= 1.1 * bitrate * 10.0, "{bitrate}: 10-s window {ten}");
+        let s = &encoded.stats;
+        assert_eq!(s.window_10s_violations, 0);
+        assert_eq!(s.window_violations, 0);
+        assert_eq!(s.max_window_10s_bits as f64, ten, "{bitrate}");
+        // Below the parameters' floor nothing goes to patches; above it they do.
+        if bitrate <= 300.0 {
+            assert_eq!(s.patches, 0);
+        } else {
+            assert!(s.patches > 0, "{bitrate}: no patch");
+        }
+        eprintln!(
+            "{bitrate} bit/s: 2-s window {two} bits, 10-s window {ten} bits, {} patches ({} bytes), {} switches",
+            s.patches, s.patch_bytes, s.reference_switches
+        );
+    }
+}
+
+/// A 1.1 decoder knows neither codec 3 nor UseReference: it skips them (SPEC §2) and
+/// draws every frame from the start-up texture, exactly as if they were not there.
+/// Modelled by renaming them to a codec and a packet type this decoder does not know.
+#[test]
+fn an_older_decoder_skips_patches_and_switches() {
+    let encoded = long_encode(1000.0);
+    let (mut renamed, mut without) = (
+        facecodec_protocol::signature().to_vec(),
+        facecodec_protocol::signature().to_vec(),
+    );
+    let mut skipped = 0;
+    for p in &encoded.packets {
+        let unknown = match &p.packet {
+            Packet::ReferenceTexture(t) if t.codec == texture_codec::RESIDUAL_PATCH => {
+                let mut t = t.clone();
+                t.codec = 99;
+                Some(Packet::ReferenceTexture(t))
+            }
+            Packet::UseReference { frame_index, .. } => Some(Packet::Unknown {
+                kind: 0x4B,
+                payload: vec![*frame_index as u8, 0],
+            }),
+            _ => None,
+        };
+        match unknown {
+            Some(u) => {
+                renamed.extend(u.to_bytes().unwrap());
+                skipped += 1;
+            }
+            None => {
+                renamed.extend(&p.data);
+                without.extend(&p.data);
+            }
+        }
+    }
+    assert!(skipped >= 3, "{skipped} packets to skip");
+    let old = decode_bytes(&renamed, 4096);
+    let plain = decode_bytes(&without, 4096);
+    let new = decode_bytes(&encoded.bytes, 4096);
+    assert!(old.fatal.is_none(), "{:?}", old.fatal);
+    assert_eq!(old.frames.len(), 360);
+    assert!(old.frames == plain.frames, "skipping changed the frames");
+    assert!(old.frames != new.frames, "the patches changed nothing");
+}
+
+/// The stream's header and start-up texture.
+fn header_and_texture(bytes: &[u8]) -> (facecodec_protocol::Header, candide::Frame) {
+    let mut stream = facecodec_protocol::StreamDecoder::new(&candide::Model::candide3());
+    let (mut header, mut texture) = (None, None);
+    for e in stream.feed(bytes).unwrap() {
+        match e {
+            facecodec_protocol::StreamEvent::Header(h) => header = header.or(Some(*h)),
+            facecodec_protocol::StreamEvent::Texture { frame, .. } => {
+                texture = texture.or(Some(frame))
+            }
+            _ => {}
+        }
+    }
+    (header.unwrap(), texture.unwrap())
+}
+
+/// With patches off the parameters get the whole rate and no texture follows the
+/// start-up one (what `encode --texture-share 0` gives).
+#[test]
+fn patches_can_be_turned_off() {
+    let encoded = encode_frames(&clip_back_and_forth(120), 1000.0, |c| {
+        c.texture_updates = TextureUpdates::off()
+    });
+    assert_eq!(encoded.stats.patches, 0);
+    assert_eq!(
+        encoded
+            .packets
+            .iter()
+            .filter(|p| p.kind == PacketKind::ReferenceTexture)
+            .count(),
+        1
+    );
+}
