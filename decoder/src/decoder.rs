@@ -264,6 +264,9 @@ impl DecodeSummary {
     }
 }
 
+/// Textures and reference switches that may wait for frames not yet shown.
+const MAX_WAITING: usize = 16;
+
 /// A texture bound at a frame's decoded state: a whole frame (codec 2) or a patch
 /// on the frame's picture (codec 3).
 #[derive(Debug, Clone)]
@@ -296,7 +299,7 @@ pub struct Decoder {
     last: Option<DecodedFrame>,
     warned_no_texture: bool,
     /// A texture taken at a frame not yet shown (codec 2 or 3), bound when it comes.
-    texture_at: Option<(u64, FrameTexture)>,
+    texture_at: VecDeque<(u64, FrameTexture)>,
     /// UseReference packets (SPEC §4.8) not yet reached by the frames drawn: (first
     /// frame, reference), in stream order.
     reference_uses: VecDeque<(u64, u8)>,
@@ -350,7 +353,7 @@ impl Decoder {
             next_index: 0,
             last: None,
             warned_no_texture: false,
-            texture_at: None,
+            texture_at: VecDeque::new(),
             reference_uses: VecDeque::new(),
             tracking: VecDeque::new(),
             face_lost: false,
@@ -549,7 +552,7 @@ impl Decoder {
                     self.bind_texture(FrameTexture::Whole(frame), &values, frame_index);
                 }
                 _ if frame_index >= self.next_index => {
-                    self.texture_at = Some((frame_index, FrameTexture::Whole(frame)));
+                    self.wait_for_frame(frame_index, FrameTexture::Whole(frame));
                 }
                 _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
             },
@@ -561,7 +564,7 @@ impl Decoder {
                         self.bind_texture(FrameTexture::Patch(patch), &values, frame_index);
                     }
                     _ if frame_index >= self.next_index => {
-                        self.texture_at = Some((frame_index, FrameTexture::Patch(patch)));
+                        self.wait_for_frame(frame_index, FrameTexture::Patch(patch));
                     }
                     _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
                 }
@@ -580,7 +583,16 @@ impl Decoder {
             StreamEvent::UseReference {
                 frame_index,
                 reference,
-            } => self.reference_uses.push_back((frame_index, reference)),
+            } => {
+                if self.reference_uses.len() >= MAX_WAITING {
+                    self.reference_uses.pop_front();
+                    self.notice(Notice::Damaged(
+                        "too many reference switches ahead of the frames: the oldest dropped"
+                            .into(),
+                    ));
+                }
+                self.reference_uses.push_back((frame_index, reference));
+            }
             StreamEvent::Tracking { frame_index, lost } => {
                 self.tracking.push_back((frame_index, lost))
             }
@@ -589,8 +601,26 @@ impl Decoder {
         Ok(())
     }
 
+    /// A texture taken at a frame not yet shown waits for it (a bounded queue: hostile
+    /// streams cannot make it grow).
+    fn wait_for_frame(&mut self, frame_index: u64, texture: FrameTexture) {
+        if self.texture_at.len() >= MAX_WAITING {
+            self.texture_at.pop_front();
+            self.notice(Notice::Damaged(
+                "too many textures ahead of the frames: the oldest dropped".into(),
+            ));
+        }
+        self.texture_at.push_back((frame_index, texture));
+    }
+
     fn set_header(&mut self, h: Header) -> Result<()> {
         h.check_model(&self.model)?;
+        // Another stream's header (not a repeat): what waited for the old one's frames
+        // is void.
+        if self.header.as_ref().is_some_and(|old| *old != h) {
+            self.texture_at.clear();
+            self.reference_uses.clear();
+        }
         let pels = h.width as u64 * h.height as u64;
         if pels > self.config.max_pixels {
             return Err(DecodeError::TooLarge {
@@ -703,18 +733,22 @@ impl Decoder {
                 }
             }
         }
+        // Textures waiting for their frame, in stream order: the ones of frames that
+        // went by unshown are skipped, this frame's are bound (a patch on the picture
+        // the one before it made).
         let mut patched = None;
-        match self.texture_at.as_ref().map(|(at, _)| *at) {
-            Some(at) if at == index => {
-                if let Some((at, texture)) = self.texture_at.take() {
-                    patched = self.bind_texture(texture, &values, at);
-                }
+        while let Some(&(at, _)) = self.texture_at.front() {
+            if at > index {
+                break;
             }
-            Some(at) if at < index => {
-                self.texture_at = None;
+            let Some((at, texture)) = self.texture_at.pop_front() else {
+                break;
+            };
+            if at < index {
                 self.notice(Notice::ReferenceSkipped { frame: at });
+            } else if let Some(picture) = self.bind_texture(texture, &values, at) {
+                patched = Some(picture);
             }
-            _ => {}
         }
         let Some(synth) = &mut self.synth else {
             return;

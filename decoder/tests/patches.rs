@@ -19,7 +19,18 @@ fn long_encode(bitrate: f64) -> Encoded {
 /// and after a switch back to the start-up texture the decoder draws from that texture.
 #[test]
 fn the_decoder_shows_exactly_the_pictures_the_encoder_drew() {
-    let encoded = long_encode(1000.0);
+    closed_loop(1000.0);
+}
+
+/// The same at 20 000 bit/s, where a patch can follow another before the frame of the
+/// first has been decoded (packets of a quarter second): both wait, in order.
+#[test]
+fn patches_that_wait_for_their_frames_keep_the_loop_closed() {
+    closed_loop(20_000.0);
+}
+
+fn closed_loop(bitrate: f64) {
+    let encoded = long_encode(bitrate);
     let s = &encoded.stats;
     assert!(s.patches >= 2, "{} patches", s.patches);
     assert!(
@@ -67,10 +78,29 @@ fn the_decoder_shows_exactly_the_pictures_the_encoder_drew() {
     let mut plain =
         facecodec_synthesis::Synthesizer::new(candide::Model::candide3(), &header).unwrap();
     plain.set_texture(texture).unwrap();
+    // Until a whole new texture replaces reference 0 (at high rates, at a re-fit), and
+    // where no patch of the same frame is shown instead.
+    let whole_texture_at = encoded
+        .packets
+        .iter()
+        .skip(2)
+        .find_map(|p| match &p.packet {
+            Packet::ReferenceTexture(t) if t.codec != texture_codec::RESIDUAL_PATCH => {
+                Some(t.frame_index)
+            }
+            _ => None,
+        });
+    let mut checked = 0;
     for f in back {
+        let patched = encoded.reference_pictures.iter().any(|(k, _)| *k == f);
+        if patched || whole_texture_at.is_some_and(|w| f >= w) {
+            continue;
+        }
         let expected = plain.render(&d.values[f as usize]).unwrap();
         assert!(d.frames[f as usize] == expected, "frame {f}");
+        checked += 1;
     }
+    assert!(checked > 0, "no switch back to check");
 }
 
 /// The rate rule (SPEC §6.1), measured on the packets themselves: parameter packets in

@@ -66,10 +66,10 @@ pub struct EncoderConfig {
     pub texture_updates: TextureUpdates,
 }
 
-/// The share of `--bitrate` spent on texture patches, and their sizes. The parameter
-/// packets get the rest: their rate control runs at (1 − share) × the target, and the
-/// patches at most share × the target in every 10-s window (SPEC §6.1: both together
-/// within the target + 10 %).
+/// The share of `--bitrate` spent on texture patches, and their sizes. Above
+/// `parameter_floor_bps` the patches get `share` of the rest (P = share × (target −
+/// floor)) and at most 1.1 × P × 10 s in every 10-s window; the parameter packets'
+/// rate control runs at target − P (SPEC §6.2: both together within the target + 10 %).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TextureUpdates {
     /// Fraction of the target for patches, 0..=0.9; 0: no patches.

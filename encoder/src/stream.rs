@@ -295,9 +295,10 @@ pub(crate) struct Stream {
     /// The decoder's synthesis, mirrored: the reference it holds, to draw what it
     /// draws (closed loop: a patch is the residual against that picture).
     synth: Synthesizer,
-    /// Texture-patch bits by slot (SPEC §6.1: at most share × the target in 10 s).
+    /// Texture-update bits by slot (SPEC §6.2: at most 1.1 × the patch rate × 10 s in
+    /// every 10-s window).
     patch_meter: WindowMeter,
-    /// Patch budget built up, bits (share × target × 1.1 a second, the patch size at most).
+    /// Patch budget built up, bits (1.1 × the patch rate a second, one patch at most).
     patch_tokens: f64,
     /// Face-box luma PSNR of the decoder's picture of the reference's own frame: a
     /// patch is due when the pictures fall far below it.
@@ -554,6 +555,7 @@ impl Stream {
                     out,
                 )?;
                 self.patch_meter.add(self.frames, n * 8);
+                self.patch_tokens -= n as f64 * 8.0;
                 self.patch_bytes += n;
                 self.reference_switches += 1;
             }
@@ -936,6 +938,9 @@ impl Stream {
             // The start-up texture's frame: the first probe stands for it.
             self.reference_psnr[current] = psnr;
         }
+        // A switch just sent came out of the same budget.
+        let room = self.patch_meter.limit - self.patch_meter.sum_at(self.frames) as f64;
+        let bytes = bytes.min((room.min(self.patch_tokens) / 8.0).floor().max(0.0) as usize);
         if self.frames < self.patch_retry_at || bytes < t.min_patch_bytes {
             return Ok(None);
         }
@@ -958,7 +963,7 @@ impl Stream {
         Ok(box_psnr(box_squared_error(frame, &picture, &probe), &probe))
     }
 
-    /// Codes the frame `x` as a Refresh with a texture patch of at most `budget` bytes
+    /// Codes the frame `x` (predicted, never skipped) with a texture patch of at most `budget` bytes
     /// (packet included) before it: the residual of `frame` against the decoder's
     /// picture of the frame, over the face's box (SPEC §4.2, codec 3). Returns the
     /// decoded values, or None (nothing sent) when no patch fits.
@@ -974,8 +979,8 @@ impl Stream {
         let Some((bx, by, bw, bh)) = self.face_box(&state)? else {
             return Ok(None);
         };
-        // The patch is coded against the decoded state's picture, which is the
-        // Refresh's: its values are exact (no prediction), so they are known first.
+        // The patch is coded against the picture of the frame's decoded values: coded
+        // (not skipped), they are known as soon as the frame is, on a copy of the coder.
         let mut refresh = self.params.clone();
         let mut rate = self.rate.clone();
         if rate.encode_anchor(&mut refresh, x)?.is_none() {
@@ -1023,7 +1028,7 @@ impl Stream {
         self.patch_tokens -= n as f64 * 8.0;
         self.patch_bytes += n;
         self.patches += 1;
-        // The Refresh itself, now for real (the same values: the coder is deterministic).
+        // The frame itself, now for real (the same values: the coder is deterministic).
         self.params = refresh;
         self.rate = rate;
         self.drain(out)?;

@@ -21,7 +21,7 @@ use candide::{Frame, Plane};
 pub const MAX_STEP_INDEX: u8 = 60;
 /// Chroma is quantised this much more coarsely than luma (face PSNR is luma).
 const CHROMA_STEP_FACTOR: f32 = 2.0;
-/// Longest Exp-Golomb prefix a magnitude may have (|level| < 2^16 + 1).
+/// Longest Exp-Golomb prefix a magnitude may have (|level| ≤ 2^17).
 const MAX_GOLOMB_PREFIX: u32 = 16;
 
 /// Zigzag scan order of an 8×8 block (JPEG's), as raster indices.
@@ -45,9 +45,22 @@ fn position_class(k: usize) -> usize {
     }
 }
 
-/// The quantiser step of a step index (SPEC §4.2: 2^(index / 6)).
+/// 2^(k/6) for k = 0..6, the binary32 values SPEC §4.2.1 lists (a table, not `powf`,
+/// which is not correctly rounded everywhere).
+const SIXTH_ROOTS_OF_TWO: [f32; 6] = [
+    1.0,
+    1.122_462_1,
+    1.259_921,
+    std::f32::consts::SQRT_2,
+    1.587_401,
+    1.781_797_4,
+];
+
+/// The quantiser step of a step index (SPEC §4.2.1: 2^(index / 6), exactly the table's
+/// value times a power of two).
 pub fn patch_step(index: u8) -> f32 {
-    (2.0f64).powf(index.min(MAX_STEP_INDEX) as f64 / 6.0) as f32
+    let index = index.min(MAX_STEP_INDEX);
+    SIXTH_ROOTS_OF_TWO[(index % 6) as usize] * (1u32 << (index / 6)) as f32
 }
 
 /// The orthonormal DCT-II basis, `basis[k][n]` = c_k cos((2n + 1) k π / 16), computed
@@ -210,6 +223,16 @@ impl TexturePatch {
             picture.width(),
             picture.height(),
         )?;
+        let (w, h) = self.size();
+        let shapes = [(w, h), (w / 2, h / 2), (w / 2, h / 2)];
+        for (plane, (pw, ph)) in self.planes.iter().zip(shapes) {
+            if plane.width != pw || plane.height != ph || plane.data.len() != pw * ph {
+                return Err(ProtocolError::Texture(format!(
+                    "a {w}x{h} patch with a {}x{} plane",
+                    plane.width, plane.height
+                )));
+            }
+        }
         let targets = [&mut picture.y, &mut picture.u, &mut picture.v];
         for (i, (target, residual)) in targets.into_iter().zip(&self.planes).enumerate() {
             let (ox, oy) = if i == 0 {
@@ -467,6 +490,17 @@ mod tests {
             }
         }
         f
+    }
+
+    #[test]
+    fn the_step_table_is_two_to_the_sixths() {
+        for index in 0..=MAX_STEP_INDEX {
+            let exact = 2f64.powf(index as f64 / 6.0);
+            assert!(
+                (patch_step(index) as f64 / exact - 1.0).abs() < 1e-7,
+                "{index}"
+            );
+        }
     }
 
     #[test]
