@@ -41,11 +41,18 @@ fn carphone_at_300_and_2000_bit_per_second() {
             stats.max_window_bits as f64 <= 1.1 * rate * 2.0,
             "{stats:?}"
         );
+        // The parameters' own target: the rate less the texture patches' share (SPEC
+        // §6.2), whose 2-s cap the stats report; every byte within the 10-s rule.
+        let parameter_target = stats.window_limit_bits / (1.1 * 2.0);
+        assert!(parameter_target <= rate, "{stats:?}");
         assert!(
-            stats.parameter_bitrate_bps > 0.8 * rate && stats.parameter_bitrate_bps < 1.1 * rate,
-            "{rate}: {}",
+            stats.parameter_bitrate_bps > 0.8 * parameter_target
+                && stats.parameter_bitrate_bps < 1.1 * parameter_target,
+            "{rate}: {} for {parameter_target}",
             stats.parameter_bitrate_bps
         );
+        assert_eq!(stats.window_10s_violations, 0, "{rate}: {stats:?}");
+        assert!(stats.max_window_10s_bits as f64 <= 1.1 * rate * 10.0);
         let d = decode_bytes(&bytes, 4096);
         assert_eq!(d.frames.len(), 120);
         let mut meter = QualityMeter::new(&format).unwrap();

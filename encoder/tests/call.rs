@@ -188,10 +188,11 @@ fn fingerprints_are_made_once_and_printed_as_sha256_hex() {
 fn a_call_on_loopback_decodes_exactly_what_the_file_path_decodes() {
     let dir = temp_dir("call", "loopback");
     let k = keys(&dir);
-    // The file path.
+    // The file path, without texture patches as a call sends none (`--send`'s default).
     let file_stream = dir.join("file.fcdc");
     let o = Command::new(ENCODE)
-        .args([&clip(), "--calibration", &calibration(), "-q", "-o"])
+        .args([&clip(), "--calibration", &calibration(), "-q"])
+        .args(["--texture-share", "0", "-o"])
         .arg(&file_stream)
         .output()
         .unwrap();
@@ -751,11 +752,11 @@ fn call_figures_on_shared_sequences() {
     };
     let dir = temp_dir("call", "figures");
     let k = keys(&dir);
-    // The file path's face PSNR.
+    // The file path's face PSNR, without texture patches as a call sends none.
     let stream = dir.join("file.fcdc");
     assert!(Command::new(ENCODE)
         .arg(&seq)
-        .args(["-q", "-o"])
+        .args(["-q", "--texture-share", "0", "-o"])
         .arg(&stream)
         .status()
         .unwrap()
@@ -1040,7 +1041,8 @@ fn a_two_way_call_between_two_processes_decodes_both_directions() {
     // for frame, up to where b hung up (its last packet may differ).
     let file_stream = dir.join("file.fcdc");
     assert!(Command::new(ENCODE)
-        .args([&clip(), "--calibration", &calibration(), "-q", "-o"])
+        .args([&clip(), "--calibration", &calibration(), "-q"])
+        .args(["--texture-share", "0", "-o"])
         .arg(&file_stream)
         .status()
         .unwrap()

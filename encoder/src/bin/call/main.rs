@@ -15,7 +15,7 @@ use clap::Parser;
 use facecodec_cli::{exit_with, load_model, usage, write_json, Failure};
 use facecodec_decoder::{Decoder, Output as Decoded};
 use facecodec_encoder::calibration::Calibration;
-use facecodec_encoder::{EncodeStats, Encoder, EncoderConfig, EncoderOutput};
+use facecodec_encoder::{EncodeStats, Encoder, EncoderConfig, EncoderOutput, TextureUpdates};
 use facecodec_live::camera::CameraOptions;
 use facecodec_live::view::View;
 use facecodec_live::{interrupt, monotonic_now};
@@ -210,6 +210,9 @@ fn run(args: &Args) -> Result<bool, Failure> {
     let mut config = EncoderConfig::new(format);
     config.bitrate_bps = args.bitrate;
     config.backfill_before_face = false;
+    // No texture patches over a lossy path yet: one landing on a frame the other end
+    // concealed would set its references apart from ours.
+    config.texture_updates = TextureUpdates::off();
     if let Some(p) = &args.calibration {
         config.calibration = Some(
             Calibration::read(p, &model)

@@ -1,7 +1,7 @@
 //! The command line of `encode`: its options and its help.
 
 use clap::Parser;
-use facecodec_encoder::{TextureUpdates, MAX_BITRATE_BPS, MIN_BITRATE_BPS};
+use facecodec_encoder::{MAX_BITRATE_BPS, MIN_BITRATE_BPS};
 use std::path::PathBuf;
 
 const LONG_ABOUT: &str = "\
@@ -118,9 +118,11 @@ pub struct Args {
     pub texture_quality: Option<u8>,
     /// Share of the rate above 300 bit/s spent on texture patches (what the warp of the
     /// start-up texture cannot show: an open mouth, a turned head, a hand gone), 0-0.9;
-    /// 0 sends none. The parameters get the rest (SPEC §6.2).
-    #[arg(long, default_value_t = TextureUpdates::default().share, value_name = "S")]
-    pub texture_share: f64,
+    /// 0 sends none; the parameters get the rest (SPEC §6.2). Default 0.6 for a file or
+    /// pipe, 0 with --send: over a lossy path a patch can land on a frame the receiver
+    /// concealed, and its references would drift from the sender's.
+    #[arg(long, value_name = "S")]
+    pub texture_share: Option<f64>,
     /// Captures this V4L2 camera (e.g. /dev/video0) instead of reading a file.
     #[arg(long, value_name = "PATH", conflicts_with = "input")]
     pub device: Option<String>,

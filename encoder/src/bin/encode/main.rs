@@ -16,7 +16,9 @@ use facecodec_cli::{
     exit_with, hint_if_stdin_is_a_terminal, load_model, usage, write_json, Failure, Output,
 };
 use facecodec_encoder::calibration::Calibration;
-use facecodec_encoder::{EncodeStats, Encoder, EncoderConfig, EncoderError, EncoderOutput};
+use facecodec_encoder::{
+    EncodeStats, Encoder, EncoderConfig, EncoderError, EncoderOutput, TextureUpdates,
+};
 use facecodec_live::camera::{describe, device_paths, CameraOptions};
 use facecodec_live::latency::LatencySummary;
 use facecodec_live::modes::ModeRequest;
@@ -224,7 +226,11 @@ fn run(args: &Args) -> Result<(), Failure> {
     let mut config = EncoderConfig::new(format);
     config.bitrate_bps = args.bitrate;
     config.texture_quality = args.texture_quality;
-    config.texture_updates.share = args.texture_share;
+    config.texture_updates.share = args.texture_share.unwrap_or(if args.send.is_some() {
+        0.0
+    } else {
+        TextureUpdates::default().share
+    });
     config.frame_count = capture.opened.frame_count;
     config.frame_reports = args.common.parameters.is_some() || args.overlay.is_some() || args.view;
     config.packet_interval_s = if args.low_delay {
