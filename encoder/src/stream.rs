@@ -547,17 +547,7 @@ impl Stream {
         }
         if std::mem::take(&mut self.back_to_whole_texture) && self.synth.has_reference(1) {
             if self.synth.current_reference() != 0 {
-                let n = self.emit(
-                    Packet::UseReference {
-                        frame_index: self.frames,
-                        reference: 0,
-                    },
-                    out,
-                )?;
-                self.patch_meter.add(self.frames, n * 8);
-                self.patch_tokens -= n as f64 * 8.0;
-                self.patch_bytes += n;
-                self.reference_switches += 1;
+                self.send_use_reference(0, out)?;
             }
             self.synth.forget_patched_reference()?;
             self.reference_psnr[1] = f64::NAN;
@@ -917,17 +907,7 @@ impl Stream {
             self.synth.use_reference(other)?;
             let other_psnr = self.probe_psnr(frame, x, rect)?;
             if other_psnr > psnr + REFERENCE_SWITCH_DB {
-                let n = self.emit(
-                    Packet::UseReference {
-                        frame_index: self.frames,
-                        reference: other as u8,
-                    },
-                    out,
-                )?;
-                self.patch_meter.add(self.frames, n * 8);
-                self.patch_tokens -= n as f64 * 8.0;
-                self.reference_switches += 1;
-                self.patch_bytes += n;
+                self.send_use_reference(other as u8, out)?;
                 psnr = other_psnr;
             } else {
                 self.synth.use_reference(current)?;
@@ -949,6 +929,25 @@ impl Stream {
         let drop = self.reference_psnr[current] - psnr;
         let full = self.patch_tokens >= cap && drop >= t.full_drop_db;
         Ok((full || drop >= t.urgent_drop_db).then_some(bytes))
+    }
+
+    /// Tells the decoder to draw from `reference` from this frame on (SPEC §4.8), out of
+    /// the texture updates' budget.
+    fn send_use_reference(
+        &mut self,
+        reference: u8,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(), EncoderError> {
+        let packet = Packet::UseReference {
+            frame_index: self.frames,
+            reference,
+        };
+        let n = self.emit(packet, out)?;
+        self.patch_meter.add(self.frames, n * 8);
+        self.patch_tokens -= n as f64 * 8.0;
+        self.patch_bytes += n;
+        self.reference_switches += 1;
+        Ok(())
     }
 
     /// The face-box luma PSNR of the decoder's picture of `x` (its current reference).

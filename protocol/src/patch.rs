@@ -144,6 +144,28 @@ impl ResidualPlane {
     fn blocks(&self) -> (usize, usize) {
         (self.width.div_ceil(8), self.height.div_ceil(8))
     }
+
+    /// The samples of 8×8 block (bx, by) in raster order, 0 past the plane's edge.
+    fn block(&self, bx: usize, by: usize) -> [f32; 64] {
+        let mut block = [0.0f32; 64];
+        for (k, v) in block.iter_mut().enumerate() {
+            let (px, py) = (bx * 8 + k % 8, by * 8 + k / 8);
+            if px < self.width && py < self.height {
+                *v = self.data[py * self.width + px] as f32;
+            }
+        }
+        block
+    }
+
+    /// Writes block (bx, by); samples past the plane's edge are dropped.
+    fn set_block(&mut self, bx: usize, by: usize, samples: &[i16; 64]) {
+        for (k, &v) in samples.iter().enumerate() {
+            let (px, py) = (bx * 8 + k % 8, by * 8 + k / 8);
+            if px < self.width && py < self.height {
+                self.data[py * self.width + px] = v;
+            }
+        }
+    }
 }
 
 /// A texture update of codec 3: over a rectangle of the frame (luma pels, even
@@ -311,16 +333,7 @@ pub fn encode_patch(patch: &TexturePatch, step_index: u8) -> Result<Vec<u8>> {
         let mut coded = vec![false; bw * bh];
         for by in 0..bh {
             for bx in 0..bw {
-                let mut block = [0.0f32; 64];
-                for yy in 0..8 {
-                    for xx in 0..8 {
-                        let (px, py) = (bx * 8 + xx, by * 8 + yy);
-                        if px < plane.width && py < plane.height {
-                            block[yy * 8 + xx] = plane.data[py * plane.width + px] as f32;
-                        }
-                    }
-                }
-                let c = forward_dct(&block, &basis);
+                let c = forward_dct(&plane.block(bx, by), &basis);
                 // A dead zone (rounding toward zero past 1/3): small coefficients cost
                 // more bits than the error they remove.
                 let levels: Vec<i32> = ZIGZAG
@@ -414,15 +427,7 @@ pub fn decode_patch(bytes: &[u8], width: usize, height: usize) -> Result<Texture
                         break;
                     }
                 }
-                let pels = inverse_dct(&c, &basis);
-                for yy in 0..8 {
-                    for xx in 0..8 {
-                        let (px, py) = (bx * 8 + xx, by * 8 + yy);
-                        if px < plane.width && py < plane.height {
-                            plane.data[py * plane.width + px] = pels[yy * 8 + xx];
-                        }
-                    }
-                }
+                plane.set_block(bx, by, &inverse_dct(&c, &basis));
             }
         }
         // No check for reading past the end: the coder drops trailing zero bytes, so a
