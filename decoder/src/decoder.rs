@@ -249,6 +249,8 @@ pub struct DecodeSummary {
     /// (UseReference packets applied, SPEC §4.8).
     pub patches: u64,
     pub reference_switches: u64,
+    /// Refinements of a whole texture applied (codec 4, SPEC §4.2.2).
+    pub refinements: u64,
     pub truncated: bool,
 }
 
@@ -267,12 +269,14 @@ impl DecodeSummary {
 /// Textures and reference switches that may wait for frames not yet shown.
 const MAX_WAITING: usize = 16;
 
-/// A texture bound at a frame's decoded state: a whole frame (codec 2) or a patch
-/// on the frame's picture (codec 3).
+/// A texture bound at a frame's decoded state: a whole frame (codec 2), a patch on
+/// the frame's picture (codec 3), or the refinement of the whole frame before it
+/// (codec 4).
 #[derive(Debug, Clone)]
 enum FrameTexture {
     Whole(Frame),
     Patch(TexturePatch),
+    Refinement(TexturePatch),
 }
 
 /// Frames still to repeat: indices `next..end`; output resumes at `resume`.
@@ -300,6 +304,9 @@ pub struct Decoder {
     warned_no_texture: bool,
     /// A texture taken at a frame not yet shown (codec 2 or 3), bound when it comes.
     texture_at: VecDeque<(u64, FrameTexture)>,
+    /// The frame index of the whole texture that is reference 0: what a refinement
+    /// (codec 4) of that index is added to.
+    refinable: Option<u64>,
     /// UseReference packets (SPEC §4.8) not yet reached by the frames drawn: (first
     /// frame, reference), in stream order.
     reference_uses: VecDeque<(u64, u8)>,
@@ -354,6 +361,7 @@ impl Decoder {
             last: None,
             warned_no_texture: false,
             texture_at: VecDeque::new(),
+            refinable: None,
             reference_uses: VecDeque::new(),
             tracking: VecDeque::new(),
             face_lost: false,
@@ -530,13 +538,16 @@ impl Decoder {
             StreamEvent::Header(h) => self.set_header(*h)?,
             StreamEvent::Texture {
                 frame,
+                frame_index,
                 at_frame: false,
-                ..
             } => {
                 if let Some(s) = &mut self.synth {
                     // A texture of another size is damage, not a reason to stop.
                     match s.set_texture(frame) {
-                        Ok(()) => self.summary.texture = true,
+                        Ok(()) => {
+                            self.summary.texture = true;
+                            self.refinable = Some(frame_index);
+                        }
                         Err(e) => self.notice(Notice::Damaged(e.to_string())),
                     }
                 }
@@ -567,6 +578,22 @@ impl Decoder {
                         self.wait_for_frame(frame_index, FrameTexture::Patch(patch));
                     }
                     _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
+                }
+            }
+            // A refinement of the whole texture of its frame index (SPEC §4.2.2, codec
+            // 4): added now if that texture is reference 0, after it if it waits for its
+            // frame; else (its texture was skipped or replaced) skipped.
+            StreamEvent::Refinement { frame_index, patch } => {
+                let waiting = self
+                    .texture_at
+                    .iter()
+                    .any(|(at, t)| *at == frame_index && matches!(t, FrameTexture::Whole(_)));
+                if waiting {
+                    self.wait_for_frame(frame_index, FrameTexture::Refinement(patch));
+                } else if self.refinable == Some(frame_index) {
+                    self.refine(&patch);
+                } else {
+                    self.notice(Notice::ReferenceSkipped { frame: frame_index });
                 }
             }
             StreamEvent::Parameters(p) => self.parameters(p)?,
@@ -620,6 +647,7 @@ impl Decoder {
         if self.header.as_ref().is_some_and(|old| *old != h) {
             self.texture_at.clear();
             self.reference_uses.clear();
+            self.refinable = None;
         }
         let pels = h.width as u64 * h.height as u64;
         if pels > self.config.max_pixels {
@@ -806,7 +834,17 @@ impl Decoder {
         let (bound, picture) = match texture {
             FrameTexture::Whole(frame) => {
                 let state = s.drawn_state(values);
-                (s.set_reference(frame, &state), None)
+                let bound = s.set_reference(frame, &state);
+                self.refinable = bound.is_ok().then_some(index);
+                (bound, None)
+            }
+            FrameTexture::Refinement(patch) => {
+                if self.refinable == Some(index) {
+                    self.refine(&patch);
+                } else {
+                    self.notice(Notice::ReferenceSkipped { frame: index });
+                }
+                return None;
             }
             FrameTexture::Patch(patch) => match s.patch_reference(values, &patch) {
                 Ok(picture) => (Ok(()), Some(picture)),
@@ -825,6 +863,17 @@ impl Decoder {
             Err(e) => self.notice(Notice::Damaged(e.to_string())),
         }
         picture
+    }
+
+    /// Adds a refinement to reference 0 (SPEC §4.2.2).
+    fn refine(&mut self, patch: &TexturePatch) {
+        let Some(s) = self.synth.as_mut() else {
+            return;
+        };
+        match s.refine_texture(patch) {
+            Ok(()) => self.summary.refinements += 1,
+            Err(e) => self.notice(Notice::Damaged(e.to_string())),
+        }
     }
 
     fn emit(&mut self, frame: DecodedFrame) {

@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 use facecodec_decoder::Notice;
-use facecodec_encoder::{PacketKind, TextureUpdates};
+use facecodec_encoder::TextureUpdates;
 use facecodec_protocol::{texture_codec, Packet};
 
 /// The clip back and forth for 12 s: the face changes and comes back to its start-up
@@ -85,7 +85,10 @@ fn closed_loop(bitrate: f64) {
         .iter()
         .skip(2)
         .find_map(|p| match &p.packet {
-            Packet::ReferenceTexture(t) if t.codec != texture_codec::RESIDUAL_PATCH => {
+            Packet::ReferenceTexture(t)
+                if t.codec == texture_codec::JPEG_PLANES
+                    || t.codec == texture_codec::JPEG_PLANES_AT_FRAME =>
+            {
                 Some(t.frame_index)
             }
             _ => None,
@@ -114,21 +117,25 @@ fn texture_updates_keep_the_rate_rule() {
         let slots = 360usize;
         let mut parameter_bits = vec![0u64; slots + 1];
         let mut all_bits = vec![0u64; slots + 1];
-        let mut textures = encoded
-            .packets
+        // The start-up texture: the JPEG of the frame and its face's refinement (SPEC
+        // §4.2.2), the packets right after the header.
+        let start_up_packets = 1 + encoded.packets[1..]
             .iter()
-            .filter(|p| p.kind == PacketKind::ReferenceTexture);
-        let start_up = textures.next().unwrap();
-        assert!(start_up.data.len() <= 3072, "{} bytes", start_up.data.len());
-        let mut after_start_up = false;
-        for p in &encoded.packets {
-            if std::ptr::eq(p, start_up) {
-                after_start_up = true;
-                continue;
-            }
-            if !after_start_up {
-                continue;
-            }
+            .take_while(|p| {
+                matches!(&p.packet, Packet::ReferenceTexture(t)
+                    if t.codec == texture_codec::JPEG_PLANES
+                        || t.codec == texture_codec::RESIDUAL_REFINEMENT)
+            })
+            .count();
+        assert_eq!(start_up_packets, 3);
+        let start_up: usize = encoded.packets[1..start_up_packets]
+            .iter()
+            .map(|p| p.data.len())
+            .sum();
+        assert!(start_up <= 3072, "{start_up} bytes");
+        assert_eq!(start_up as u64, encoded.stats.texture_bytes);
+        assert!(encoded.stats.texture_refinement_bytes > 0);
+        for p in &encoded.packets[start_up_packets..] {
             let slot = (p.frame as usize).min(slots);
             let bits = p.data.len() as u64 * 8;
             all_bits[slot] += bits;
@@ -218,6 +225,15 @@ fn header_and_texture(bytes: &[u8]) -> (facecodec_protocol::Header, candide::Fra
             facecodec_protocol::StreamEvent::Texture { frame, .. } => {
                 texture = texture.or(Some(frame))
             }
+            // The start-up texture's face refinement (SPEC §4.2.2), added to it.
+            facecodec_protocol::StreamEvent::Refinement {
+                frame_index: 0,
+                patch,
+            } => {
+                if let Some(t) = texture.as_mut() {
+                    patch.apply(t).unwrap();
+                }
+            }
             _ => {}
         }
     }
@@ -236,8 +252,8 @@ fn patches_can_be_turned_off() {
         encoded
             .packets
             .iter()
-            .filter(|p| p.kind == PacketKind::ReferenceTexture)
+            .filter(|p| matches!(&p.packet, Packet::ReferenceTexture(t) if t.frame_index > 0))
             .count(),
-        1
+        0
     );
 }

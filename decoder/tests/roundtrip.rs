@@ -315,7 +315,8 @@ fn recalibration_near_the_reference_pose_keeps_the_texture() {
         .iter()
         .filter(|p| {
             matches!(&p.packet, facecodec_protocol::Packet::ReferenceTexture(t)
-                if t.codec != facecodec_protocol::texture_codec::RESIDUAL_PATCH)
+                if t.codec == facecodec_protocol::texture_codec::JPEG_PLANES
+                    || t.codec == facecodec_protocol::texture_codec::JPEG_PLANES_AT_FRAME)
         })
         .count();
     assert_eq!(textures, 1, "the start-up texture only (and patches)");

@@ -30,6 +30,11 @@ pub struct EncoderConfig {
     /// JPEG quality of the reference texture, 1..=100; None: the highest quality whose
     /// texture fits [`texture_budget_bytes`].
     pub texture_quality: Option<u8>,
+    /// Of that budget, the share that refines the face (SPEC §4.2.2, codec 4: a
+    /// residual over the face's box, added to the JPEG of the whole frame), 0..=0.9;
+    /// 0: the whole budget for the JPEG. Face PSNR counts the face only, and the JPEG
+    /// spends most of its bytes on the background. Unused with `texture_quality`.
+    pub texture_face_share: f64,
     /// Animation units analysed and sent, in parameter order.
     pub units: Vec<Auv>,
     pub estimator: EstimatorKind,
@@ -125,6 +130,7 @@ impl EncoderConfig {
             format,
             bitrate_bps: 1000.0,
             texture_quality: None,
+            texture_face_share: DEFAULT_TEXTURE_FACE_SHARE,
             units: Auv::TRACKED.to_vec(),
             estimator: EstimatorKind::Dense,
             frame_count: None,
@@ -201,6 +207,12 @@ impl EncoderConfig {
                 t.min_patch_bytes, t.patch_bytes
             )));
         }
+        if !(0.0..=0.9).contains(&self.texture_face_share) {
+            return Err(EncoderError::Settings(format!(
+                "the texture's face share {} is not in 0..=0.9",
+                self.texture_face_share
+            )));
+        }
         if let Some(q) = self.texture_quality.filter(|q| !(1..=100).contains(q)) {
             return Err(EncoderError::Settings(format!(
                 "texture quality {q} is not in 1..=100"
@@ -217,6 +229,9 @@ impl EncoderConfig {
         Ok(())
     }
 }
+
+/// The default [`EncoderConfig::texture_face_share`].
+pub const DEFAULT_TEXTURE_FACE_SHARE: f64 = 0.4;
 
 /// The start-up texture's budget: 3 KB for a QCIF frame, scaled with the pixel count,
 /// 1 KB at least and 8 KB at most (CIF and larger).

@@ -43,8 +43,8 @@ mod stats;
 mod stream;
 
 pub use config::{
-    texture_budget_bytes, EncoderConfig, TextureUpdates, DEFAULT_MAX_PACKET_BYTES, MAX_BITRATE_BPS,
-    MIN_BITRATE_BPS,
+    texture_budget_bytes, EncoderConfig, TextureUpdates, DEFAULT_MAX_PACKET_BYTES,
+    DEFAULT_TEXTURE_FACE_SHARE, MAX_BITRATE_BPS, MIN_BITRATE_BPS,
 };
 pub use encoder::{Encoder, EncoderOutput, FrameReport, Notice};
 pub use error::EncoderError;

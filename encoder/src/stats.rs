@@ -13,9 +13,13 @@ pub struct EncodeStats {
     pub target_bitrate_bps: f64,
     /// Signature + Header packet.
     pub header_bytes: u64,
-    /// The start-up ReferenceTexture packet (framing included).
+    /// The start-up texture: its ReferenceTexture packet and its face's refinement
+    /// (SPEC §4.2.2), framing included.
     pub texture_bytes: u64,
     pub texture_quality: u8,
+    /// Of `texture_bytes`, the refinement's packet (0: none).
+    #[serde(default)]
+    pub texture_refinement_bytes: u64,
     /// Every ReferenceTexture packet sent with a recalibration (framing included),
     /// recovery textures among them.
     #[serde(default)]

@@ -263,6 +263,8 @@ pub(crate) struct Stream {
     frames: u64,
     header_bytes: u64,
     texture_bytes: u64,
+    /// Of `texture_bytes`, the face's refinement (codec 4).
+    texture_refinement_bytes: u64,
     recalibration_texture_bytes: u64,
     texture_quality: u8,
     stream_bytes: u64,
@@ -375,6 +377,7 @@ impl Stream {
             frames: 0,
             header_bytes: SIGNATURE_LEN as u64,
             texture_bytes: 0,
+            texture_refinement_bytes: 0,
             recalibration_texture_bytes: 0,
             texture_quality: 0,
             stream_bytes: SIGNATURE_LEN as u64,
@@ -411,7 +414,8 @@ impl Stream {
         };
         let n = stream.emit(Packet::Header(Box::new(header)), out)?;
         stream.header_bytes += n;
-        let (n, texture) = stream.write_texture(reference, false, false, out)?;
+        let start_state = stream.reference_state.clone();
+        let (n, texture) = stream.write_texture(reference, &start_state, false, false, out)?;
         stream.texture_bytes = n;
         stream.synth.set_texture(texture)?;
         Ok(stream)
@@ -494,41 +498,76 @@ impl Stream {
     }
 
     /// Sends `frame` as the reference texture at the chosen quality, or the best that
-    /// fits the budget; returns the packet's bytes and the texture the decoder decodes.
-    /// `at_frame`: taken at the decoded state of this frame (codec 2), not the base's.
+    /// fits the budget, its face refined (codec 4) with `texture_face_share` of it;
+    /// returns the packets' bytes and the texture the decoder decodes. `at_frame`: taken
+    /// at the decoded state of this frame (codec 2), not the base's. `face`: the state
+    /// the texture shows (where its face's box is).
     fn write_texture(
         &mut self,
         frame: &Frame,
+        face: &FaceState,
         apart: bool,
         at_frame: bool,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(u64, Frame), EncoderError> {
+        let budget = texture_budget_bytes(frame.width(), frame.height());
+        let face_box = match self.config.texture_quality {
+            None if self.config.texture_face_share > 0.0 => self.face_box(face)?,
+            _ => None,
+        };
         let (q, data) = match self.config.texture_quality {
             Some(q) => (q, encode_texture(frame, q)?),
             None => {
+                let share = if face_box.is_some() {
+                    self.config.texture_face_share
+                } else {
+                    0.0
+                };
                 // The budget counts the whole packet: leave room for its framing.
-                let budget = texture_budget_bytes(frame.width(), frame.height());
-                texture_within_budget(frame, budget.saturating_sub(TEXTURE_PACKET_OVERHEAD))?
+                let jpeg_budget = ((1.0 - share) * budget as f64) as usize;
+                texture_within_budget(frame, jpeg_budget.saturating_sub(TEXTURE_PACKET_OVERHEAD))?
             }
         };
         if self.texture_bytes == 0 {
             // The start-up texture's (`texture_bytes` is its size).
             self.texture_quality = q;
         }
-        let decoded = decode_texture(&data, frame.width(), frame.height())?;
-        let n = self.emit_as(
+        let mut decoded = decode_texture(&data, frame.width(), frame.height())?;
+        let frame_index = self.frames;
+        let mut n = self.emit_as(
             Packet::ReferenceTexture(ReferenceTexture {
                 codec: if at_frame {
                     texture_codec::JPEG_PLANES_AT_FRAME
                 } else {
                     texture_codec::JPEG_PLANES
                 },
-                frame_index: self.frames,
+                frame_index,
                 data,
             }),
             apart,
             out,
         )?;
+        if let Some((x, y, w, h)) = face_box {
+            let refinement = TexturePatch::between(frame, &decoded, x, y, w, h)?;
+            let room = (budget as u64).saturating_sub(n + TEXTURE_PACKET_OVERHEAD as u64);
+            if let Some(data) = finest_patch_within(&refinement, room as usize)? {
+                // What the decoder adds: the coded residual, not the exact one.
+                decode_patch(&data, frame.width(), frame.height())?.apply(&mut decoded)?;
+                let refinement_bytes = self.emit_as(
+                    Packet::ReferenceTexture(ReferenceTexture {
+                        codec: texture_codec::RESIDUAL_REFINEMENT,
+                        frame_index,
+                        data,
+                    }),
+                    apart,
+                    out,
+                )?;
+                if self.texture_bytes == 0 {
+                    self.texture_refinement_bytes = refinement_bytes;
+                }
+                n += refinement_bytes;
+            }
+        }
         Ok((n, decoded))
     }
 
@@ -813,7 +852,7 @@ impl Stream {
     ) -> Result<(FrameAnalysis, Vec<f32>), EncoderError> {
         let x = self.coded_vector(&pending.fit);
         let slot = self.frames;
-        let (n, texture) = self.write_texture(frame, pending.recovery, true, out)?;
+        let (n, texture) = self.write_texture(frame, &pending.fit, pending.recovery, true, out)?;
         // A texture sent inside the windows is a texture update: its bits come out of
         // the patches' budget.
         if !pending.recovery {
@@ -1124,6 +1163,7 @@ impl Stream {
             header_bytes: self.header_bytes,
             texture_bytes: self.texture_bytes,
             texture_quality: self.texture_quality,
+            texture_refinement_bytes: self.texture_refinement_bytes,
             recalibration_texture_bytes: self.recalibration_texture_bytes,
             parameter_bits: report.total_bits,
             parameter_bitrate_bps: per_second(report.total_bits as f64),

@@ -17,7 +17,7 @@ pub const MAGIC: [u8; 4] = *b"FCDC";
 /// Major version: a decoder refuses any other.
 pub const VERSION_MAJOR: u8 = 1;
 /// Minor version: additions only (new packet types, trailing payload fields).
-pub const VERSION_MINOR: u8 = 2;
+pub const VERSION_MINOR: u8 = 3;
 
 /// Packet type bytes (SPEC.md §3, table 1).
 pub mod kind {
@@ -386,6 +386,10 @@ pub mod texture_codec {
     /// picture of the packet's frame, which becomes the reference at its decoded state
     /// (SPEC §4.2, version 1.2).
     pub const RESIDUAL_PATCH: u8 = 3;
+    /// A residual over a rectangle (the same data as codec 3), added to the whole
+    /// texture (codec 1 or 2) of the same frame index itself: the face at a finer step
+    /// than the JPEG of the whole frame affords (SPEC §4.2.2, version 1.3).
+    pub const RESIDUAL_REFINEMENT: u8 = 4;
 }
 
 /// The reference frame the decoder textures the model with (SPEC.md §4.2).

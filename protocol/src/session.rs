@@ -29,6 +29,12 @@ pub enum StreamEvent {
         frame_index: u64,
         patch: TexturePatch,
     },
+    /// A refinement of the whole texture of frame `frame_index` (codec 4): the patch is
+    /// added to that texture itself.
+    Refinement {
+        frame_index: u64,
+        patch: TexturePatch,
+    },
     /// A frame's parameters, a concealment, a recalibration, the end (see DecoderEvent).
     Parameters(DecoderEvent),
     /// Damage that was skipped (corrupt bytes, a texture that does not decode, a
@@ -198,12 +204,15 @@ impl StreamDecoder {
                     )));
                     return Ok(());
                 };
-                if t.codec == texture_codec::RESIDUAL_PATCH {
+                if t.codec == texture_codec::RESIDUAL_PATCH
+                    || t.codec == texture_codec::RESIDUAL_REFINEMENT
+                {
+                    let frame_index = t.frame_index;
                     match decode_patch(&t.data, h.width as usize, h.height as usize) {
-                        Ok(patch) => out.push(StreamEvent::Patch {
-                            frame_index: t.frame_index,
-                            patch,
-                        }),
+                        Ok(patch) if t.codec == texture_codec::RESIDUAL_PATCH => {
+                            out.push(StreamEvent::Patch { frame_index, patch })
+                        }
+                        Ok(patch) => out.push(StreamEvent::Refinement { frame_index, patch }),
                         Err(e) => out.push(StreamEvent::Damaged(e)),
                     }
                     return Ok(());

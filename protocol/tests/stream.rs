@@ -25,6 +25,14 @@ fn sample_packets(model: &Model) -> Vec<Packet> {
         frame_index: 0,
         data: encode_texture(&frame, 50).unwrap(),
     }));
+    // Its face's refinement (codec 4, version 1.3).
+    let finer = Frame::filled(176, 144, 124, 98, 141);
+    let refinement = TexturePatch::between(&finer, &frame, 40, 30, 64, 80).unwrap();
+    packets.push(Packet::ReferenceTexture(ReferenceTexture {
+        codec: texture_codec::RESIDUAL_REFINEMENT,
+        frame_index: 0,
+        data: encode_patch(&refinement, 6).unwrap(),
+    }));
     let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(10)).unwrap();
     let traj = smooth(60, 30.0, 8, 3);
     for (n, x) in traj.iter().enumerate() {
@@ -353,6 +361,10 @@ fn stream_decoder_end_to_end_and_model_refusal() {
     assert!(events
         .iter()
         .any(|e| matches!(e, StreamEvent::Texture { frame, .. } if frame.width() == 176 && frame.u.height == 72)));
+    assert!(events.iter().any(|e| matches!(e,
+        StreamEvent::Refinement { frame_index: 0, patch }
+            if (patch.x, patch.y, patch.size()) == (40, 30, (64, 80))
+                && patch.planes[0].data.iter().all(|&d| d == 4))));
     let frames: Vec<u64> = events
         .iter()
         .filter_map(|e| match e {

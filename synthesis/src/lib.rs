@@ -31,6 +31,8 @@ pub enum SynthesisError {
     Shape { got: usize, expected: usize },
     #[error("{0}")]
     Patch(facecodec_protocol::ProtocolError),
+    #[error("a texture refinement with no whole texture to refine")]
+    NoTexture,
     #[error("texture is {got_width}x{got_height}, the stream is {width}x{height}")]
     TextureSize {
         got_width: usize,

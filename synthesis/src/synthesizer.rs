@@ -168,6 +168,20 @@ impl Synthesizer {
         Ok(())
     }
 
+    /// Adds a refinement (SPEC §4.2.2, codec 4) to reference 0, the last whole texture,
+    /// itself: its face at a finer step. Reference 1 is kept.
+    pub fn refine_texture(&mut self, patch: &TexturePatch) -> Result<(), SynthesisError> {
+        let Some((texture, state)) = &mut self.kept[0] else {
+            return Err(SynthesisError::NoTexture);
+        };
+        patch.apply(texture).map_err(SynthesisError::Patch)?;
+        if self.current == 0 {
+            let (texture, state) = (texture.clone(), state.clone());
+            self.bind(texture, &state)?;
+        }
+        Ok(())
+    }
+
     /// Which reference frames are drawn from (SPEC §4.8): 0 the last whole texture, 1
     /// the last patched picture.
     pub fn current_reference(&self) -> usize {

@@ -98,8 +98,12 @@ impl CallState {
         if kind == TEXTURE && texture_codec_of(packet) == Some(texture_codec::RESIDUAL_PATCH) {
             return;
         }
+        // A refinement (codec 4) belongs to the whole texture before it: both replay.
+        let refinement =
+            kind == TEXTURE && texture_codec_of(packet) == Some(texture_codec::RESIDUAL_REFINEMENT);
         match kind {
             HEADER => self.replay.clear(),
+            TEXTURE if refinement => {}
             TEXTURE | RECALIBRATION => self.replay.retain(|p| p.first() != Some(&kind)),
             _ => return,
         }
@@ -304,7 +308,16 @@ mod tests {
         c.offline(&packet(0x45, 0), false, s(2));
         c.offline(&packet(RECALIBRATION, 1), true, s(3));
         c.offline(&packet(RECALIBRATION, 2), true, s(4));
+        c.offline(&packet(TEXTURE, 0), true, s(4));
+        // The start-up texture's refinement belongs to it, and goes with it.
+        c.offline(
+            &packet(TEXTURE, texture_codec::RESIDUAL_REFINEMENT),
+            true,
+            s(4),
+        );
         c.offline(&packet(TEXTURE, 2), true, s(4));
+        let refinement = packet(TEXTURE, texture_codec::RESIDUAL_REFINEMENT);
+        c.offline(&refinement, true, s(4));
         // A patch after it is no texture a newcomer can draw from.
         c.offline(&packet(TEXTURE, texture_codec::RESIDUAL_PATCH), true, s(5));
         let (messages, join) = c.connected();
@@ -322,7 +335,8 @@ mod tests {
             vec![
                 packet(HEADER, 0),
                 packet(RECALIBRATION, 2),
-                packet(TEXTURE, 2)
+                packet(TEXTURE, 2),
+                refinement
             ]
         );
         assert_eq!(c.unsent_datagrams, 1);

@@ -420,6 +420,7 @@ fn decode(
         new_references: summary.new_references,
         patches: summary.patches,
         reference_switches: summary.reference_switches,
+        refinements: summary.refinements,
         face_lost_frames: summary.face_lost_frames,
         decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),
         parameter_checksum: format!(

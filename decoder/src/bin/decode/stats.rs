@@ -26,6 +26,8 @@ pub struct DecodeStats {
     /// Texture patches bound (codec 3) and switches between the references (SPEC §4.8).
     pub patches: u64,
     pub reference_switches: u64,
+    /// Refinements of a whole texture's face added (codec 4, SPEC §4.2.2).
+    pub refinements: u64,
     /// Frames shown while the encoder said it had lost the face (the last good face
     /// held, or the mesh's fit).
     pub face_lost_frames: u64,

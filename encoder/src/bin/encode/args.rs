@@ -116,6 +116,11 @@ pub struct Args {
     /// fits 3 KB at QCIF, scaled with the frame area, at most 8 KB).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=100), value_name = "Q")]
     pub texture_quality: Option<u8>,
+    /// Share of the start-up texture's budget that refines the face, 0-0.9 (SPEC
+    /// §4.2.2: the JPEG of the whole frame gets the rest, the face's box a finer
+    /// residual); 0 spends it all on the JPEG. Unused with --texture-quality.
+    #[arg(long, value_name = "S", default_value_t = facecodec_encoder::DEFAULT_TEXTURE_FACE_SHARE)]
+    pub texture_face_share: f64,
     /// Share of the rate above 300 bit/s spent on texture patches (what the warp of the
     /// start-up texture cannot show: an open mouth, a turned head, a hand gone), 0-0.9;
     /// 0 sends none; the parameters get the rest (SPEC §6.2). Default 0.6 for a file or

@@ -226,6 +226,7 @@ fn run(args: &Args) -> Result<(), Failure> {
     let mut config = EncoderConfig::new(format);
     config.bitrate_bps = args.bitrate;
     config.texture_quality = args.texture_quality;
+    config.texture_face_share = args.texture_face_share;
     config.texture_updates.share = args.texture_share.unwrap_or(if args.send.is_some() {
         0.0
     } else {
