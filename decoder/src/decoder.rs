@@ -548,7 +548,10 @@ impl Decoder {
                             self.summary.texture = true;
                             self.refinable = Some(frame_index);
                         }
-                        Err(e) => self.notice(Notice::Damaged(e.to_string())),
+                        Err(e) => {
+                            self.refinable = None;
+                            self.notice(Notice::Damaged(e.to_string()))
+                        }
                     }
                 }
             }
@@ -865,8 +868,11 @@ impl Decoder {
         picture
     }
 
-    /// Adds a refinement to reference 0 (SPEC §4.2.2).
+    /// Adds a refinement to reference 0 (SPEC §4.2.2), once: a residual added twice
+    /// (a replay for a receiver that joins again, a duplicate) would leave the encoder's
+    /// texture, so a second one for the same texture is skipped.
     fn refine(&mut self, patch: &TexturePatch) {
+        self.refinable = None;
         let Some(s) = self.synth.as_mut() else {
             return;
         };

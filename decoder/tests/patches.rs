@@ -252,8 +252,25 @@ fn patches_can_be_turned_off() {
         encoded
             .packets
             .iter()
-            .filter(|p| matches!(&p.packet, Packet::ReferenceTexture(t) if t.frame_index > 0))
+            .filter(|p| matches!(&p.packet, Packet::ReferenceTexture(t)
+                if t.codec == texture_codec::RESIDUAL_PATCH || t.frame_index > 0))
             .count(),
         0
+    );
+    // The start-up texture and its face's refinement, nothing else.
+    let start_up: Vec<u8> = encoded
+        .packets
+        .iter()
+        .filter_map(|p| match &p.packet {
+            Packet::ReferenceTexture(t) => Some(t.codec),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        start_up,
+        [
+            texture_codec::JPEG_PLANES,
+            texture_codec::RESIDUAL_REFINEMENT
+        ]
     );
 }

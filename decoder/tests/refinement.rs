@@ -158,3 +158,35 @@ fn a_refinement_of_another_texture_is_skipped() {
         .contains(&Notice::ReferenceSkipped { frame: 7 }));
     assert!(stray.frames == without.frames);
 }
+
+/// A texture is refined once: a second copy of its refinement (a replay for a receiver
+/// that joins again, a duplicate) is skipped, so that reference 0 stays the encoder's.
+#[test]
+fn a_second_refinement_of_the_same_texture_is_skipped() {
+    let encoded = encode_clip(1000.0);
+    let twice = decode_bytes(
+        &rewritten_with_copies(
+            &encoded,
+            |p| matches!(p, Packet::ReferenceTexture(t) if t.codec == texture_codec::RESIDUAL_REFINEMENT),
+        ),
+        4096,
+    );
+    let once = decode_bytes(&encoded.bytes, 4096);
+    assert!(twice.fatal.is_none(), "{:?}", twice.fatal);
+    assert!(twice
+        .notices
+        .contains(&Notice::ReferenceSkipped { frame: 0 }));
+    assert!(twice.frames == once.frames);
+}
+
+/// The stream with a second copy of each packet `copy` picks, right after it.
+fn rewritten_with_copies(encoded: &Encoded, copy: impl Fn(&Packet) -> bool) -> Vec<u8> {
+    let mut bytes = facecodec_protocol::signature().to_vec();
+    for p in &encoded.packets {
+        bytes.extend(&p.data);
+        if copy(&p.packet) {
+            bytes.extend(&p.data);
+        }
+    }
+    bytes
+}

@@ -228,6 +228,47 @@ fn recalibration_switches_texture_and_geometry() {
     for ((n, r), v) in encoded.reconstructed.iter().zip(&d.values) {
         assert_eq!(r, v, "frame {n}");
     }
+    // The new texture comes with its face's refinement (SPEC §4.2.2), which waits
+    // with it for frame 15: from there on, until a patch, the decoder draws from the
+    // texture the encoder keeps (JPEG and refinement), at frame 15's decoded state.
+    let refinements: Vec<u64> = encoded
+        .packets
+        .iter()
+        .filter_map(|p| match &p.packet {
+            facecodec_protocol::Packet::ReferenceTexture(t)
+                if t.codec == facecodec_protocol::texture_codec::RESIDUAL_REFINEMENT =>
+            {
+                Some(t.frame_index)
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(refinements, [0, 15]);
+    let (_, texture) = encoded
+        .reference_pictures
+        .iter()
+        .find(|(k, _)| *k == 15)
+        .expect("frame 15's texture");
+    let header = match &encoded.packets[0].packet {
+        facecodec_protocol::Packet::Header(h) => (**h).clone(),
+        other => panic!("{other:?}"),
+    };
+    let mut mirror =
+        facecodec_synthesis::Synthesizer::new(candide::Model::candide3(), &header).unwrap();
+    let state = mirror.drawn_state(&d.values[15]);
+    mirror.set_reference(texture.clone(), &state).unwrap();
+    let next_patch = encoded
+        .reference_pictures
+        .iter()
+        .map(|(k, _)| *k as usize)
+        .find(|&k| k > 15)
+        .unwrap_or(30);
+    for f in 15..next_patch {
+        assert!(
+            d.frames[f] == mirror.render(&d.values[f]).unwrap(),
+            "frame {f}: not drawn from the encoder's texture"
+        );
+    }
     // Frame 15 is the new texture drawn at (about) its own calibration.
     let p15 = psnr(&d.frames[15].y.data, &frames[15].y.data);
     let p14 = psnr(&d.frames[14].y.data, &frames[15].y.data);

@@ -308,15 +308,22 @@ mod tests {
         c.offline(&packet(0x45, 0), false, s(2));
         c.offline(&packet(RECALIBRATION, 1), true, s(3));
         c.offline(&packet(RECALIBRATION, 2), true, s(4));
+        // A texture's refinement (codec 4) belongs to it: it goes with it, and a new
+        // texture drops both.
+        let refinement_of = |texture: u8| {
+            vec![
+                TEXTURE,
+                2,
+                texture_codec::RESIDUAL_REFINEMENT,
+                texture,
+                0,
+                0,
+            ]
+        };
         c.offline(&packet(TEXTURE, 0), true, s(4));
-        // The start-up texture's refinement belongs to it, and goes with it.
-        c.offline(
-            &packet(TEXTURE, texture_codec::RESIDUAL_REFINEMENT),
-            true,
-            s(4),
-        );
+        c.offline(&refinement_of(0), true, s(4));
         c.offline(&packet(TEXTURE, 2), true, s(4));
-        let refinement = packet(TEXTURE, texture_codec::RESIDUAL_REFINEMENT);
+        let refinement = refinement_of(2);
         c.offline(&refinement, true, s(4));
         // A patch after it is no texture a newcomer can draw from.
         c.offline(&packet(TEXTURE, texture_codec::RESIDUAL_PATCH), true, s(5));
