@@ -71,6 +71,8 @@ pub struct Renderer {
     outline: Vec<u16>,
     skirt: bool,
     sharp: bool,
+    /// Only the luma inside this rectangle (x0, y0, x1, y1, inclusive) is wanted.
+    luma_region: Option<[f32; 4]>,
     depth_luma: Vec<f32>,
     depth_chroma: Vec<f32>,
 }
@@ -95,6 +97,7 @@ impl Renderer {
             outline: model.boundary_loops.first().cloned().unwrap_or_default(),
             skirt: true,
             sharp: false,
+            luma_region: None,
             depth_luma: vec![f32::INFINITY; width * height],
             depth_chroma: vec![f32::INFINITY; cw * ch],
         }
@@ -117,6 +120,16 @@ impl Renderer {
     /// a picture that becomes a new reference (each generation resampled once more).
     pub fn set_sharp(&mut self, on: bool) {
         self.sharp = on;
+    }
+
+    /// Draws only what the luma inside `region` (x0, y0, x1, y1, pels, inclusive)
+    /// needs: luma only (the chroma planes stay the reference's), and only the triangles
+    /// that reach into the region. Inside it the luma is exactly that of a whole render
+    /// (a pixel is only ever drawn by triangles that cover it, and each of them reaches
+    /// into the region): for a look at the face's box at a fraction of the cost. None:
+    /// whole frames again.
+    pub fn set_luma_region(&mut self, region: Option<[usize; 4]>) {
+        self.luma_region = region.map(|r| r.map(|v| v as f32));
     }
 
     /// Renders the face at `target` (projected vertices in this frame), textured from
@@ -215,8 +228,19 @@ impl Renderer {
             u: out_u,
             v: out_v,
         } = out;
+        let region = self.luma_region;
         // Every triangle is drawn twice: Y at full resolution, U and V on the chroma grid.
         let mut draw = |tri: &[Vertex; 3], luma: Fill, chroma: Fill, mask: Option<&mut Mask>| {
+            if let Some([x0, y0, x1, y1]) = region {
+                let reaches = tri.iter().any(|v| v.x >= x0)
+                    && tri.iter().any(|v| v.x <= x1)
+                    && tri.iter().any(|v| v.y >= y0)
+                    && tri.iter().any(|v| v.y <= y1);
+                if reaches {
+                    raster(tri, luma, &mut self.depth_luma, out_y, None, mask);
+                }
+                return;
+            }
             raster(tri, luma, &mut self.depth_luma, out_y, None, mask);
             let ctri = tri.map(|v| to_chroma(&v));
             raster(

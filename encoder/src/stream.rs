@@ -996,7 +996,10 @@ impl Stream {
         x: &[f32],
         rect: (usize, usize, usize, usize),
     ) -> Result<f64, EncoderError> {
-        let picture = self.synth.render(x)?;
+        // Only the box's luma is compared: only it is drawn (a third of a render).
+        let (x0, y0) = (rect.0 & !1, rect.1 & !1);
+        let region = [x0, y0, rect.0 + rect.2 + 1, rect.1 + rect.3 + 1];
+        let picture = self.synth.render_luma_in(x, region)?;
         let probe = TexturePatch::between(frame, &picture, rect.0, rect.1, rect.2, rect.3)?;
         Ok(box_psnr(box_squared_error(frame, &picture, &probe), &probe))
     }

@@ -291,6 +291,20 @@ impl Synthesizer {
         self.render_state(&state, None)
     }
 
+    /// [`Self::render`]'s luma inside `region` (x0, y0, x1, y1, pels, inclusive), exactly;
+    /// elsewhere, and the chroma, unspecified (see [`Renderer::set_luma_region`]).
+    pub fn render_luma_in(
+        &mut self,
+        values: &[f32],
+        region: [usize; 4],
+    ) -> Result<Frame, SynthesisError> {
+        let state = self.drawn_state(values);
+        self.renderer.set_luma_region(Some(region));
+        let picture = self.render_state(&state, None);
+        self.renderer.set_luma_region(None);
+        picture
+    }
+
     /// The picture of a state (and, with `mask`, which pixels the face covers).
     /// Without a texture, a flat grey one at the base state stands in.
     pub fn render_state(
