@@ -214,3 +214,45 @@ fn the_skirt_drags_the_surroundings_along() {
         .unwrap();
     assert_eq!(out.y.get(x, y), reference.y.get(x, y));
 }
+
+/// A render limited to a luma region draws, inside it, exactly the whole render's luma
+/// (the skirt and a turned, opened face included), and leaves the chroma alone.
+#[test]
+fn a_luma_region_render_is_the_whole_render_inside_the_region() {
+    let (w, h) = (176, 144);
+    let (model, camera, base) = setup(w, h);
+    let reference = texture(w, h);
+    let mut state = base.clone();
+    state.pose.rotation = DVec3::new(0.2, -0.15, 0.1);
+    state.pose.translation.x = 6.0;
+    if let Some(jaw) = model.auv_position(Auv::JawDrop) {
+        state.animation[jaw] = 0.6;
+    }
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let source = face.project_positions(&camera, &base).unwrap();
+    let target = face.project_state(&camera, &state).unwrap();
+    let mut renderer = Renderer::new(&model, w, h, ChromaSiting::Center);
+    let mut whole = reference.clone();
+    renderer
+        .render(&reference, &source, &target, &mut whole, None)
+        .unwrap();
+    assert!(
+        psnr(&whole.y.data, &reference.y.data) < 40.0,
+        "nothing moved"
+    );
+    for region in [[60, 40, 120, 110], [0, 0, 20, 143], [100, 70, 101, 71]] {
+        renderer.set_luma_region(Some(region));
+        let mut part = reference.clone();
+        renderer
+            .render(&reference, &source, &target, &mut part, None)
+            .unwrap();
+        renderer.set_luma_region(None);
+        let [x0, y0, x1, y1] = region;
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                assert_eq!(part.y.data[y * w + x], whole.y.data[y * w + x], "{x}, {y}");
+            }
+        }
+        assert!(part.u == reference.u && part.v == reference.v);
+    }
+}
