@@ -91,6 +91,13 @@ pub enum Notice {
     /// A reference texture taken at a frame this decoder did not show (it joined
     /// later): skipped, the reference it has stays warped (SPEC §4.2). Not damage.
     ReferenceSkipped { frame: u64 },
+    /// The texture patch of this frame could not be added as the encoder added it (the
+    /// frame was concealed or never shown): the decoder draws from the start-up texture
+    /// and skips patches until the encoder restarts (SPEC §4.8). Said once per episode.
+    OutOfStep { frame: u64 },
+    /// The encoder restarted from reference 0 (SPEC §4.8): patches apply again from
+    /// this frame on. Routine (it follows every loss report), not printed by `decode`.
+    BackInStep { frame: u64 },
     /// The encoder lost the face from this frame on: the frames show the last good
     /// face (or the face mesh's fit of the frame) until it is found again.
     FaceLost { frame: u64 },
@@ -107,7 +114,7 @@ impl Notice {
     /// Part of a clean stream's course (a texture patch): counted in the summary, not
     /// worth a line of its own.
     pub fn is_routine(&self) -> bool {
-        matches!(self, Notice::Patched { .. })
+        matches!(self, Notice::Patched { .. } | Notice::BackInStep { .. })
     }
 }
 
@@ -158,6 +165,17 @@ impl std::fmt::Display for Notice {
             Notice::NewReference { frame } => {
                 write!(f, "new reference texture at frame {frame}")
             }
+            Notice::OutOfStep { frame } => write!(
+                f,
+                "the texture patch of frame {frame} fell on a frame this decoder did not draw \
+                 as the encoder did: patches are skipped and the start-up texture drawn until \
+                 the encoder restarts"
+            ),
+            Notice::BackInStep { frame } => write!(
+                f,
+                "the encoder restarted from the start-up texture at frame {frame}: texture \
+                 patches apply again"
+            ),
             Notice::ReferenceSkipped { frame } => write!(
                 f,
                 "a new reference texture taken at frame {frame}, which this decoder did not \
@@ -251,6 +269,9 @@ pub struct DecodeSummary {
     pub reference_switches: u64,
     /// Refinements of a whole texture applied (codec 4, SPEC §4.2.2).
     pub refinements: u64,
+    /// Times a patch had to be skipped (its frame concealed or never shown) and the
+    /// decoder drew from reference 0 until the encoder restarted (SPEC §4.8).
+    pub out_of_step: u64,
     pub truncated: bool,
 }
 
@@ -309,7 +330,11 @@ pub struct Decoder {
     refinable: Option<u64>,
     /// UseReference packets (SPEC §4.8) not yet reached by the frames drawn: (first
     /// frame, reference), in stream order.
-    reference_uses: VecDeque<(u64, u8)>,
+    reference_uses: VecDeque<(u64, u8, bool)>,
+    /// A patch was skipped (its frame concealed or never shown): this decoder's
+    /// reference 1 is not the encoder's. It draws from reference 0 and skips patches and
+    /// switches to reference 1 until a restart (SPEC §4.8) or a whole texture.
+    out_of_step: bool,
     /// Tracking packets (SPEC §4.7) not yet reached by the frames output: (first frame,
     /// lost), in stream order; and whether the frames out now show a lost face.
     tracking: VecDeque<(u64, bool)>,
@@ -363,6 +388,7 @@ impl Decoder {
             texture_at: VecDeque::new(),
             refinable: None,
             reference_uses: VecDeque::new(),
+            out_of_step: false,
             tracking: VecDeque::new(),
             face_lost: false,
             pending: VecDeque::new(),
@@ -528,7 +554,9 @@ impl Decoder {
             | Notice::Implausible { .. }
             | Notice::FaceLost { .. }
             | Notice::FaceFound { .. }
-            | Notice::ReferenceSkipped { .. } => {}
+            | Notice::ReferenceSkipped { .. }
+            | Notice::OutOfStep { .. }
+            | Notice::BackInStep { .. } => {}
         }
         self.pending.push_back(Output::Notice(n));
     }
@@ -573,14 +601,21 @@ impl Decoder {
             // A patch on a frame's picture (SPEC §4.2, codec 3): the same, on the
             // picture the frame shows.
             StreamEvent::Patch { frame_index, patch } => {
-                match self.last.as_ref().map(|l| (l.index, l.values.clone())) {
-                    Some((index, values)) if index == frame_index => {
+                match self
+                    .last
+                    .as_ref()
+                    .map(|l| (l.index, l.values.clone(), l.origin))
+                {
+                    Some((index, _, origin)) if index == frame_index && !self.in_step(origin) => {
+                        self.skip_patch(frame_index);
+                    }
+                    Some((index, values, _)) if index == frame_index => {
                         self.bind_texture(FrameTexture::Patch(patch), &values, frame_index);
                     }
                     _ if frame_index >= self.next_index => {
                         self.wait_for_frame(frame_index, FrameTexture::Patch(patch));
                     }
-                    _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
+                    _ => self.skip_patch(frame_index),
                 }
             }
             // A refinement of the whole texture of its frame index (SPEC §4.2.2, codec
@@ -613,6 +648,7 @@ impl Decoder {
             StreamEvent::UseReference {
                 frame_index,
                 reference,
+                restart,
             } => {
                 if self.reference_uses.len() >= MAX_WAITING {
                     self.reference_uses.pop_front();
@@ -621,7 +657,8 @@ impl Decoder {
                             .into(),
                     ));
                 }
-                self.reference_uses.push_back((frame_index, reference));
+                self.reference_uses
+                    .push_back((frame_index, reference, restart));
             }
             StreamEvent::Tracking { frame_index, lost } => {
                 self.tracking.push_back((frame_index, lost))
@@ -651,6 +688,7 @@ impl Decoder {
             self.texture_at.clear();
             self.reference_uses.clear();
             self.refinable = None;
+            self.out_of_step = false;
         }
         let pels = h.width as u64 * h.height as u64;
         if pels > self.config.max_pixels {
@@ -744,11 +782,31 @@ impl Decoder {
         if self.synth.is_none() {
             return; // the protocol delivers no frame before a header
         }
-        while let Some(&(at, reference)) = self.reference_uses.front() {
+        while let Some(&(at, reference, restart)) = self.reference_uses.front() {
             if at > index {
                 break;
             }
             self.reference_uses.pop_front();
+            if restart {
+                // The encoder dropped reference 1 and draws from reference 0 again: so
+                // does this decoder, in step from here whatever it skipped.
+                if std::mem::take(&mut self.out_of_step) {
+                    self.notice(Notice::BackInStep { frame: at });
+                }
+                if let Some(s) = &mut self.synth {
+                    let before = s.current_reference();
+                    match s.forget_patched_reference() {
+                        Ok(()) if before != 0 => self.summary.reference_switches += 1,
+                        Ok(()) => {}
+                        Err(e) => self.notice(Notice::Damaged(e.to_string())),
+                    }
+                }
+                continue;
+            }
+            if self.out_of_step && reference == 1 {
+                // Not the encoder's reference 1: the one it would draw is unknown here.
+                continue;
+            }
             if let Some(s) = &mut self.synth {
                 let before = s.current_reference();
                 match s.use_reference(reference as usize) {
@@ -775,7 +833,10 @@ impl Decoder {
             let Some((at, texture)) = self.texture_at.pop_front() else {
                 break;
             };
-            if at < index {
+            let patch = matches!(texture, FrameTexture::Patch(_));
+            if patch && (at < index || !self.in_step(Origin::Stream(origin))) {
+                self.skip_patch(at);
+            } else if at < index {
                 self.notice(Notice::ReferenceSkipped { frame: at });
             } else if let Some(picture) = self.bind_texture(texture, &values, at) {
                 patched = Some(picture);
@@ -839,6 +900,10 @@ impl Decoder {
                 let state = s.drawn_state(values);
                 let bound = s.set_reference(frame, &state);
                 self.refinable = bound.is_ok().then_some(index);
+                // A whole texture is both ends' only reference: in step again.
+                if bound.is_ok() {
+                    self.out_of_step = false;
+                }
                 (bound, None)
             }
             FrameTexture::Refinement(patch) => {
@@ -866,6 +931,37 @@ impl Decoder {
             Err(e) => self.notice(Notice::Damaged(e.to_string())),
         }
         picture
+    }
+
+    /// Whether a patch on a frame of `origin` adds to the picture the encoder drew: not
+    /// when the frame's values were concealed, or a patch was skipped since the last
+    /// restart (SPEC §4.8).
+    fn in_step(&self, origin: Origin) -> bool {
+        !self.out_of_step
+            && !matches!(
+                origin,
+                Origin::Stream(FrameOrigin::Concealed) | Origin::Repeated
+            )
+    }
+
+    /// A patch this decoder cannot add as the encoder did: skipped, and from here the
+    /// decoder is out of step (SPEC §4.8): it draws from reference 0 and skips patches
+    /// and switches to reference 1 until the encoder restarts.
+    fn skip_patch(&mut self, frame: u64) {
+        if self.out_of_step {
+            return;
+        }
+        self.notice(Notice::OutOfStep { frame });
+        self.out_of_step = true;
+        self.summary.out_of_step += 1;
+        if let Some(s) = &mut self.synth {
+            let before = s.current_reference();
+            match s.forget_patched_reference() {
+                Ok(()) if before != 0 => self.summary.reference_switches += 1,
+                Ok(()) => {}
+                Err(e) => self.notice(Notice::Damaged(e.to_string())),
+            }
+        }
     }
 
     /// Adds a refinement to reference 0 (SPEC §4.2.2), once: a residual added twice

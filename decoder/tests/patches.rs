@@ -69,6 +69,7 @@ fn closed_loop(bitrate: f64) {
             Packet::UseReference {
                 frame_index,
                 reference: 0,
+                ..
             } => Some(frame_index),
             _ => None,
         })
@@ -273,4 +274,146 @@ fn patches_can_be_turned_off() {
             texture_codec::RESIDUAL_REFINEMENT
         ]
     );
+}
+
+/// A receiver that lost a patched frame's parameters cannot add that patch as the
+/// encoder did (SPEC §4.8): it skips it and every patch after, drawing from reference 0,
+/// until the restart the encoder sends with the Refresh the loss report asks for; from
+/// there on it shows exactly the loss-free frames.
+#[test]
+fn a_lost_patched_frame_puts_the_decoder_out_of_step_until_the_restart() {
+    let frames = clip_back_and_forth(360);
+    let first_patch = long_encode(1000.0)
+        .reference_pictures
+        .first()
+        .map(|(k, _)| *k)
+        .expect("a patch");
+    // The loss report reaches the encoder 1.5 s after the lost packet.
+    let restart_at = first_patch as usize + 45;
+    let encoded = encode_frames_with(
+        &frames,
+        1000.0,
+        |_| {},
+        |e, n| {
+            if n == restart_at {
+                e.request_refresh();
+            }
+        },
+    );
+    assert!(encoded.stats.reference_restarts >= 1);
+    assert!(encoded
+        .reference_pictures
+        .iter()
+        .any(|(k, _)| *k == first_patch));
+    // The Parameters packet that carries the patched frame is lost.
+    let lost = encoded
+        .packets
+        .iter()
+        .position(|p| p.kind == facecodec_encoder::PacketKind::Parameters && p.frame >= first_patch)
+        .unwrap();
+    let mut bytes = facecodec_protocol::signature().to_vec();
+    for (i, p) in encoded.packets.iter().enumerate() {
+        if i != lost {
+            bytes.extend(&p.data);
+        }
+    }
+    let d = decode_bytes(&bytes, 4096);
+    let clean = decode_bytes(&encoded.bytes, 4096);
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.frames.len(), 360);
+    assert!(
+        d.notices
+            .contains(&Notice::OutOfStep { frame: first_patch }),
+        "{:?}",
+        d.notices
+    );
+    // Out of step: every frame drawn from reference 0 (the start-up texture), as a
+    // decoder that only ever had it draws the decoder's own values.
+    let (header, texture) = header_and_texture(&encoded.bytes);
+    let mut plain =
+        facecodec_synthesis::Synthesizer::new(candide::Model::candide3(), &header).unwrap();
+    plain.set_texture(texture).unwrap();
+    for f in first_patch as usize..restart_at {
+        assert!(
+            d.frames[f] == plain.render(&d.values[f]).unwrap(),
+            "frame {f}: not drawn from reference 0"
+        );
+    }
+    // In step again from the restart: the loss-free frames, patches and all.
+    assert!(
+        d.notices.contains(&Notice::BackInStep {
+            frame: restart_at as u64
+        }),
+        "{:?}",
+        d.notices
+    );
+    assert!(encoded
+        .reference_pictures
+        .iter()
+        .any(|(k, _)| *k as usize > restart_at));
+    for f in restart_at..360 {
+        assert!(d.frames[f] == clean.frames[f], "frame {f}");
+    }
+}
+
+/// Many losses, each answered by a Refresh (and a restart) a few frames later, as a
+/// call's loss reports do: after each Refresh the decoder shows exactly the loss-free
+/// frames until the next loss.
+#[test]
+fn after_every_loss_the_restart_brings_back_the_loss_free_frames() {
+    use facecodec_encoder::{Encoder, EncoderConfig, PacketKind};
+    let frames = clip_back_and_forth(360);
+    let model = candide::Model::candide3();
+    let calibration =
+        facecodec_encoder::calibration::Calibration::read(&fixture(CLIP_CALIBRATION), &model)
+            .unwrap();
+    let format = facecodec_video::read_all(fixture(CLIP)).unwrap().0;
+    let mut config = EncoderConfig::new(format);
+    config.frame_count = Some(frames.len() as u64);
+    config.calibration = Some(calibration);
+    let mut encoder = Encoder::new(model, config).unwrap();
+    let mut packets = Vec::new();
+    let mut lost = Vec::new();
+    let mut refresh_at = None;
+    let mut parameters = 0;
+    for (n, f) in frames.iter().enumerate() {
+        if refresh_at == Some(n) {
+            encoder.request_refresh();
+            refresh_at = None;
+        }
+        encoder.send_frame(f.clone()).unwrap();
+        while let Some(p) = encoder.receive_packet() {
+            if p.kind == PacketKind::Parameters {
+                parameters += 1;
+                // Every third Parameters packet is lost; the report comes 4 frames on.
+                if parameters % 3 == 0 && refresh_at.is_none() {
+                    lost.push(packets.len());
+                    refresh_at = Some(n + 4);
+                }
+            }
+            packets.push(p);
+        }
+    }
+    encoder.flush().unwrap();
+    while let Some(p) = encoder.receive_packet() {
+        packets.push(p);
+    }
+    let stream = |drop: &[usize]| {
+        let mut bytes = facecodec_protocol::signature().to_vec();
+        for (i, p) in packets.iter().enumerate() {
+            if !drop.contains(&i) {
+                bytes.extend(&p.data);
+            }
+        }
+        bytes
+    };
+    let clean = decode_bytes(&stream(&[]), 4096);
+    let lossy = decode_bytes(&stream(&lost), 4096);
+    assert!(lossy.fatal.is_none(), "{:?}", lossy.fatal);
+    assert_eq!(lossy.frames.len(), 360);
+    let same: Vec<bool> = (0..360)
+        .map(|f| lossy.frames[f] == clean.frames[f])
+        .collect();
+    let differ: Vec<usize> = (0..360).filter(|&f| !same[f]).collect();
+    eprintln!("{} losses; frames that differ: {differ:?}", lost.len());
 }

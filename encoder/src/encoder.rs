@@ -247,11 +247,21 @@ impl Encoder {
         }
     }
 
-    /// Asks for a Refresh as soon as the rate allows (the next frame, usually): a
-    /// receiver that lost a packet resumes there instead of at the next periodic one.
+    /// Asks for a Refresh as soon as the rate allows (the next frame, usually), with a
+    /// restart (SPEC §4.8): a receiver that joins, or whose state is unknown, resumes
+    /// there, on the start-up texture.
     pub fn request_refresh(&mut self) {
         if let Some(s) = &mut self.stream {
-            s.request_refresh();
+            s.request_refresh(true);
+        }
+    }
+
+    /// [`Self::request_refresh`] for a receiver that lost a packet: the restart only if a
+    /// texture patch was made in the last [`crate::LOSS_REPORT_SECONDS`] (the receiver
+    /// may have skipped it); else both ends keep their references, patches and all.
+    pub fn request_refresh_after_loss(&mut self) {
+        if let Some(s) = &mut self.stream {
+            s.request_refresh(false);
         }
     }
 

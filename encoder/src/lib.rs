@@ -47,6 +47,13 @@ pub use config::{
     DEFAULT_TEXTURE_FACE_SHARE, MAX_BITRATE_BPS, MIN_BITRATE_BPS,
 };
 pub use encoder::{Encoder, EncoderOutput, FrameReport, Notice};
+
+/// How long after a texture patch a loss report may concern it (seconds): a packet of
+/// up to 1 s of frames, up to a packet's interval before the gap shows, the round trip.
+/// A Refresh asked for after a loss restarts the references only if a patch is that
+/// recent (SPEC §4.8); a receiver that skipped an older one stays on the start-up
+/// texture until the next restart, which costs quality, never a wrong picture.
+pub const LOSS_REPORT_SECONDS: f64 = 3.0;
 pub use error::EncoderError;
 pub use packet::{EncodedPacket, PacketKind};
 pub use stats::EncodeStats;

@@ -66,6 +66,10 @@ pub struct EncodeStats {
     /// UseReference packets: the decoder told to draw from the other reference.
     #[serde(default)]
     pub reference_switches: u64,
+    /// Of them, restarts (SPEC §4.8): both ends back on reference 0 after a receiver
+    /// joined or lost its way.
+    #[serde(default)]
+    pub reference_restarts: u64,
     /// Frames where analysis reported tracking loss.
     pub tracking_loss_frames: u64,
     /// Re-fits after a loss (with a Recalibration packet and a texture, or, keeping the

@@ -306,6 +306,10 @@ pub(crate) struct Stream {
     /// patch is due when the pictures fall far below it.
     reference_psnr: [f64; 2],
     reference_switches: u64,
+    /// Restarts sent (UseReference with restart: a receiver joined or lost its way).
+    restarts: u64,
+    /// The slot of the last patch sent.
+    last_patch_slot: Option<u64>,
     /// A Refresh was asked for: the next frame goes back to reference 0.
     back_to_whole_texture: bool,
     /// No patch is tried before this slot (the last one tried was not worth it).
@@ -404,6 +408,8 @@ impl Stream {
             patch_tokens: 0.5 * patch_cap_bits(&config),
             reference_psnr: [f64::NAN; 2],
             reference_switches: 0,
+            restarts: 0,
+            last_patch_slot: None,
             back_to_whole_texture: false,
             patch_retry_at: 0,
             patch_bytes: 0,
@@ -425,11 +431,18 @@ impl Stream {
         &self.header
     }
 
-    pub(crate) fn request_refresh(&mut self) {
+    /// A Refresh as soon as the rate allows. `always_restart`: a receiver that joins
+    /// has the whole texture, not the last patch: both ends go back to it (SPEC §4.8).
+    /// Else (a loss) only if a patch was made lately, which the receiver may have lost.
+    pub(crate) fn request_refresh(&mut self, always_restart: bool) {
         self.rate.request_refresh();
-        // A receiver that joins (or lost its way) has the whole texture, not the last
-        // patch: both ends go back to it, so that the next patch means the same to both.
-        self.back_to_whole_texture = true;
+        let lately = (crate::LOSS_REPORT_SECONDS * self.config.format.fps_f64()).ceil() as u64;
+        let recent_patch = self
+            .last_patch_slot
+            .is_some_and(|p| self.frames <= p.saturating_add(lately));
+        if always_restart || recent_patch {
+            self.back_to_whole_texture = true;
+        }
     }
 
     pub(crate) fn set_bitrate(&mut self, bps: f64) {
@@ -584,10 +597,10 @@ impl Stream {
         if let Some(pending) = self.pending_reference.take() {
             return self.push_reference(frame, pending, out);
         }
-        if std::mem::take(&mut self.back_to_whole_texture) && self.synth.has_reference(1) {
-            if self.synth.current_reference() != 0 {
-                self.send_use_reference(0, out)?;
-            }
+        if std::mem::take(&mut self.back_to_whole_texture) && patch_rate(&self.config) > 0.0 {
+            // A receiver that lost a patch's frame skipped it and every one after: a
+            // restart (SPEC §4.8) puts both ends back on reference 0, in step.
+            self.send_restart(out)?;
             self.synth.forget_patched_reference()?;
             self.reference_psnr[1] = f64::NAN;
         }
@@ -977,9 +990,25 @@ impl Stream {
         reference: u8,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(), EncoderError> {
+        self.send_reference_packet(reference, false, out)
+    }
+
+    /// Reference 1 dropped and reference 0 drawn from, at both ends (SPEC §4.8).
+    fn send_restart(&mut self, out: &mut VecDeque<EncodedPacket>) -> Result<(), EncoderError> {
+        self.restarts += 1;
+        self.send_reference_packet(0, true, out)
+    }
+
+    fn send_reference_packet(
+        &mut self,
+        reference: u8,
+        restart: bool,
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(), EncoderError> {
         let packet = Packet::UseReference {
             frame_index: self.frames,
             reference,
+            restart,
         };
         let n = self.emit(packet, out)?;
         self.patch_meter.add(self.frames, n * 8);
@@ -1069,6 +1098,7 @@ impl Stream {
         self.patch_tokens -= n as f64 * 8.0;
         self.patch_bytes += n;
         self.patches += 1;
+        self.last_patch_slot = Some(slot);
         // The frame itself, now for real (the same values: the coder is deterministic).
         self.params = refresh;
         self.rate = rate;
@@ -1187,6 +1217,7 @@ impl Stream {
             patch_bytes: self.patch_bytes,
             patches: self.patches,
             reference_switches: self.reference_switches,
+            reference_restarts: self.restarts,
             tracking_loss_frames: self.lost_frames,
             recalibrations: self.recalibrations,
             mesh_shown_frames: self.mesh_shown_frames,

@@ -458,6 +458,10 @@ pub enum Packet {
     UseReference {
         frame_index: u64,
         reference: u8,
+        /// Version 1.3: reference 1 is dropped, and the next patch is drawn from
+        /// reference 0: a decoder that skipped a patch is in step again (SPEC.md §4.8).
+        /// Coded as a trailing byte only when set.
+        restart: bool,
     },
     /// Reserved (0x06): payload kept as is for later texture-update work.
     NewReference(Vec<u8>),
@@ -542,9 +546,13 @@ impl Packet {
             Packet::UseReference {
                 frame_index,
                 reference,
+                restart,
             } => {
                 w.varint(*frame_index);
                 w.u8(*reference);
+                if *restart {
+                    w.u8(1);
+                }
             }
             Packet::NewReference(b) | Packet::RegionPatch(b) => w.bytes(b),
             Packet::Unknown { payload, .. } => w.bytes(payload),
@@ -689,9 +697,12 @@ impl Packet {
                         "reference other than 0 or 1",
                     ));
                 }
+                // The flags byte of version 1.3, absent in 1.2 (a 1.2 decoder ignores it).
+                let flags = r.rest().first().copied().unwrap_or(0);
                 Packet::UseReference {
                     frame_index,
                     reference,
+                    restart: flags & 1 != 0,
                 }
             }
             kind::NEW_REFERENCE => Packet::NewReference(r.rest().to_vec()),

@@ -43,7 +43,13 @@ pub enum StreamEvent {
     /// The encoder lost the face (`lost`) or tracks it again from this frame on.
     Tracking { frame_index: u64, lost: bool },
     /// From this frame on the frames are drawn from reference `reference` (SPEC §4.8).
-    UseReference { frame_index: u64, reference: u8 },
+    /// `restart`: reference 1 is dropped first, and a decoder out of step (it skipped a
+    /// patch) is in step again.
+    UseReference {
+        frame_index: u64,
+        reference: u8,
+        restart: bool,
+    },
     /// A packet this decoder does not act on (NewReference, RegionPatch, unknown types).
     Other(Packet),
 }
@@ -247,9 +253,11 @@ impl StreamDecoder {
             Packet::UseReference {
                 frame_index,
                 reference,
+                restart,
             } => out.push(StreamEvent::UseReference {
                 frame_index,
                 reference,
+                restart,
             }),
             other => out.push(StreamEvent::Other(other)),
         }

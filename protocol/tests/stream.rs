@@ -61,6 +61,12 @@ fn sample_packets(model: &Model) -> Vec<Packet> {
     packets.push(Packet::UseReference {
         frame_index: 58,
         reference: 1,
+        restart: false,
+    });
+    packets.push(Packet::UseReference {
+        frame_index: 59,
+        reference: 0,
+        restart: true,
     });
     packets.push(Packet::NewReference(vec![1, 2, 3]));
     packets.push(Packet::RegionPatch(vec![]));
@@ -458,12 +464,36 @@ fn a_tracking_state_other_than_0_or_1_is_invalid() {
     assert!(decode_packet(&bytes).is_err());
 }
 
+/// The restart flag (version 1.3) is a trailing byte, absent when clear: a 1.2
+/// UseReference is byte for byte what it was, and a 1.2 decoder (which reads two fields)
+/// ignores the flag.
+#[test]
+fn a_restart_is_a_trailing_flag_byte() {
+    let plain = Packet::UseReference {
+        frame_index: 7,
+        reference: 0,
+        restart: false,
+    }
+    .to_bytes()
+    .unwrap();
+    assert_eq!(&plain[..4], &[kind::USE_REFERENCE, 2, 7, 0]);
+    let restart = Packet::UseReference {
+        frame_index: 7,
+        reference: 0,
+        restart: true,
+    };
+    let bytes = restart.to_bytes().unwrap();
+    assert_eq!(&bytes[..5], &[kind::USE_REFERENCE, 3, 7, 0, 1]);
+    assert_eq!(decode_packet(&bytes).unwrap(), restart);
+}
+
 /// A UseReference packet (SPEC §4.8) naming a reference other than 0 or 1 is damage.
 #[test]
 fn a_reference_other_than_0_or_1_is_invalid() {
     let mut bytes = Packet::UseReference {
         frame_index: 7,
         reference: 1,
+        restart: false,
     }
     .to_bytes()
     .unwrap();

@@ -47,8 +47,8 @@ pub enum SenderEvent {
         /// The receiver joined a call under way.
         join: bool,
     },
-    /// Send a Refresh now (a loss, or a receiver that joined).
-    RefreshWanted { why: &'static str },
+    /// Send a Refresh now (a loss, or a receiver that joined: `join`).
+    RefreshWanted { why: &'static str, join: bool },
     /// The largest packet a datagram can carry now.
     MaxPacketBytes(usize),
     /// The path cannot carry the rate (or can again): the new target.
@@ -465,6 +465,7 @@ pub(crate) async fn serve(
         report.refresh_requests += 1;
         send_event(SenderEvent::RefreshWanted {
             why: "a receiver joined the call",
+            join: true,
         });
     }
     if handshake_mark.is_none() {
@@ -519,7 +520,7 @@ pub(crate) async fn serve(
                         if let Message::Lost { first, count } = m {
                             if call.lost(first, count, started.elapsed()) {
                                 report.refresh_requests += 1;
-                                send_event(SenderEvent::RefreshWanted { why: "the receiver lost a packet" });
+                                send_event(SenderEvent::RefreshWanted { why: "the receiver lost a packet", join: false });
                             }
                         }
                     }
@@ -538,7 +539,7 @@ pub(crate) async fn serve(
                     lost_seen = stats.path.lost_packets;
                     if call.quic_loss(started.elapsed()) {
                         report.refresh_requests += 1;
-                        send_event(SenderEvent::RefreshWanted { why: "a packet was lost" });
+                        send_event(SenderEvent::RefreshWanted { why: "a packet was lost", join: false });
                     }
                 }
                 let limit = conn.max_datagram_size().unwrap_or(0);

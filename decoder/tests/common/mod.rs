@@ -43,6 +43,17 @@ pub fn encode_frames(
     bitrate: f64,
     tweak: impl FnOnce(&mut EncoderConfig),
 ) -> Encoded {
+    encode_frames_with(frames, bitrate, tweak, |_, _| {})
+}
+
+/// [`encode_frames`], with `before(encoder, n)` called before frame n is sent (a
+/// receiver's Refresh request, a new rate).
+pub fn encode_frames_with(
+    frames: &[Frame],
+    bitrate: f64,
+    tweak: impl FnOnce(&mut EncoderConfig),
+    mut before: impl FnMut(&mut Encoder, usize),
+) -> Encoded {
     let model = Model::candide3();
     let calibration = Calibration::read(&fixture(CLIP_CALIBRATION), &model).unwrap();
     let source = FileSource::open(fixture(CLIP).to_str().unwrap(), RawOptions::default()).unwrap();
@@ -55,7 +66,8 @@ pub fn encode_frames(
     encoder.keep_reconstructed(true);
     let mut packets = Vec::new();
     let mut reference_pictures = Vec::new();
-    for f in frames {
+    for (n, f) in frames.iter().enumerate() {
+        before(&mut encoder, n);
         encoder.send_frame(f.clone()).unwrap();
         while let Some(p) = encoder.receive_packet() {
             packets.push(p);

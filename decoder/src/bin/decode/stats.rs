@@ -28,6 +28,9 @@ pub struct DecodeStats {
     pub reference_switches: u64,
     /// Refinements of a whole texture's face added (codec 4, SPEC §4.2.2).
     pub refinements: u64,
+    /// Patches skipped because their frame was concealed or never shown: the decoder
+    /// drew from the start-up texture until the encoder restarted (SPEC §4.8).
+    pub out_of_step: u64,
     /// Frames shown while the encoder said it had lost the face (the last good face
     /// held, or the mesh's fit).
     pub face_lost_frames: u64,

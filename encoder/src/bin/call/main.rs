@@ -210,8 +210,9 @@ fn run(args: &Args) -> Result<bool, Failure> {
     let mut config = EncoderConfig::new(format);
     config.bitrate_bps = args.bitrate;
     config.backfill_before_face = false;
-    // No texture patches over a lossy path yet: one landing on a frame the other end
-    // concealed would set its references apart from ours.
+    // No texture patches over a call by default: a receiver that loses a patched frame
+    // draws from the start-up texture until the restart its loss report brings (SPEC
+    // §4.8), and at 20 % loss that cost more than the patches bring (README, Calls).
     config.texture_updates = TextureUpdates::off();
     if let Some(p) = &args.calibration {
         config.calibration = Some(

@@ -124,8 +124,9 @@ pub struct Args {
     /// Share of the rate above 300 bit/s spent on texture patches (what the warp of the
     /// start-up texture cannot show: an open mouth, a turned head, a hand gone), 0-0.9;
     /// 0 sends none; the parameters get the rest (SPEC §6.2). Default 0.6 for a file or
-    /// pipe, 0 with --send: over a lossy path a patch can land on a frame the receiver
-    /// concealed, and its references would drift from the sender's.
+    /// pipe, 0 with --send: a receiver that loses a patched frame draws from the start-up
+    /// texture until the restart its loss report brings (SPEC §4.8); on a clean path
+    /// patches are worth 2.3 dB, at 20 % loss they cost 1.9 dB (README, Calls).
     #[arg(long, value_name = "S")]
     pub texture_share: Option<f64>,
     /// Captures this V4L2 camera (e.g. /dev/video0) instead of reading a file.

@@ -17,7 +17,8 @@ pub fn follow_the_call(
 ) -> bool {
     while let Ok(event) = events.try_recv() {
         match event {
-            SenderEvent::RefreshWanted { .. } => encoder.request_refresh(),
+            SenderEvent::RefreshWanted { join: true, .. } => encoder.request_refresh(),
+            SenderEvent::RefreshWanted { .. } => encoder.request_refresh_after_loss(),
             SenderEvent::MaxPacketBytes(n) => {
                 // Never above the file stream's: a call sends what a file would.
                 encoder.set_max_packet_bytes(n.min(facecodec_encoder::DEFAULT_MAX_PACKET_BYTES))
