@@ -385,8 +385,8 @@ fn after_every_loss_the_restart_brings_back_the_loss_free_frames() {
         while let Some(p) = encoder.receive_packet() {
             if p.kind == PacketKind::Parameters {
                 parameters += 1;
-                // Every third Parameters packet is lost; the report comes 4 frames on.
-                if parameters % 3 == 0 && refresh_at.is_none() {
+                // Every fourth Parameters packet is lost; the report comes 4 frames on.
+                if parameters % 4 == 0 && refresh_at.is_none() {
                     lost.push(packets.len());
                     refresh_at = Some(n + 4);
                 }
@@ -416,4 +416,25 @@ fn after_every_loss_the_restart_brings_back_the_loss_free_frames() {
         .collect();
     let differ: Vec<usize> = (0..360).filter(|&f| !same[f]).collect();
     eprintln!("{} losses; frames that differ: {differ:?}", lost.len());
+    assert!(lost.len() >= 5, "{} losses", lost.len());
+    assert!(!differ.is_empty(), "the losses changed nothing");
+    // From each Refresh to a packet's length before the next lost packet went out: the
+    // loss-free frames.
+    let mut checked = 0;
+    for (k, &i) in lost.iter().enumerate() {
+        // The Refresh asked for 4 frames after the loss (when the 2-s window has room).
+        let asked = packets[i].frame + 4;
+        let from = packets
+            .iter()
+            .find(|p| p.kind == PacketKind::Refresh && p.frame >= asked)
+            .map_or(360, |p| p.frame as usize);
+        let to = lost
+            .get(k + 1)
+            .map_or(360, |&j| (packets[j].frame as usize).saturating_sub(16));
+        for f in from..to.min(360) {
+            assert!(same[f], "frame {f}: after the restart of loss {k}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 100, "{checked} frames checked");
 }
