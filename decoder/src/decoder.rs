@@ -167,9 +167,9 @@ impl std::fmt::Display for Notice {
             }
             Notice::OutOfStep { frame } => write!(
                 f,
-                "the texture patch of frame {frame} fell on a frame this decoder did not draw \
-                 as the encoder did: patches are skipped and the start-up texture drawn until \
-                 the encoder restarts"
+                "the texture of frame {frame} could not be taken as the encoder took it: \
+                 patches are skipped and the last whole texture drawn until the encoder \
+                 restarts"
             ),
             Notice::BackInStep { frame } => write!(
                 f,
@@ -269,8 +269,8 @@ pub struct DecodeSummary {
     pub reference_switches: u64,
     /// Refinements of a whole texture applied (codec 4, SPEC §4.2.2).
     pub refinements: u64,
-    /// Times a patch had to be skipped (its frame concealed or never shown) and the
-    /// decoder drew from reference 0 until the encoder restarted (SPEC §4.8).
+    /// Times the decoder went out of step (a patch or a texture it could not take as the
+    /// encoder did: it drew from reference 0 until the encoder restarted, SPEC §4.8).
     pub out_of_step: u64,
     pub truncated: bool,
 }
@@ -335,6 +335,10 @@ pub struct Decoder {
     /// reference 1 is not the encoder's. It draws from reference 0 and skips patches and
     /// switches to reference 1 until a restart (SPEC §4.8) or a whole texture.
     out_of_step: bool,
+    /// A whole texture (codec 2) was skipped (its frame concealed or never shown): this
+    /// decoder's reference 0 is not the encoder's either, so no restart puts it in step;
+    /// only a whole texture it binds does.
+    reference0_stale: bool,
     /// Tracking packets (SPEC §4.7) not yet reached by the frames output: (first frame,
     /// lost), in stream order; and whether the frames out now show a lost face.
     tracking: VecDeque<(u64, bool)>,
@@ -389,6 +393,7 @@ impl Decoder {
             refinable: None,
             reference_uses: VecDeque::new(),
             out_of_step: false,
+            reference0_stale: false,
             tracking: VecDeque::new(),
             face_lost: false,
             pending: VecDeque::new(),
@@ -575,6 +580,9 @@ impl Decoder {
                         Ok(()) => {
                             self.summary.texture = true;
                             self.refinable = Some(frame_index);
+                            // Both ends' only reference now.
+                            self.out_of_step = false;
+                            self.reference0_stale = false;
                         }
                         Err(e) => {
                             self.refinable = None;
@@ -589,14 +597,23 @@ impl Decoder {
                 frame,
                 frame_index,
                 at_frame: true,
-            } => match self.last.as_ref().map(|l| (l.index, l.values.clone())) {
-                Some((index, values)) if index == frame_index => {
+            } => match self
+                .last
+                .as_ref()
+                .map(|l| (l.index, l.values.clone(), l.origin))
+            {
+                Some((index, _, origin))
+                    if index == frame_index && !Self::drawn_as_sent(origin) =>
+                {
+                    self.skip_whole_texture(frame_index);
+                }
+                Some((index, values, _)) if index == frame_index => {
                     self.bind_texture(FrameTexture::Whole(frame), &values, frame_index);
                 }
                 _ if frame_index >= self.next_index => {
                     self.wait_for_frame(frame_index, FrameTexture::Whole(frame));
                 }
-                _ => self.notice(Notice::ReferenceSkipped { frame: frame_index }),
+                _ => self.skip_whole_texture(frame_index),
             },
             // A patch on a frame's picture (SPEC §4.2, codec 3): the same, on the
             // picture the frame shows.
@@ -672,7 +689,13 @@ impl Decoder {
     /// streams cannot make it grow).
     fn wait_for_frame(&mut self, frame_index: u64, texture: FrameTexture) {
         if self.texture_at.len() >= MAX_WAITING {
-            self.texture_at.pop_front();
+            if let Some((at, dropped)) = self.texture_at.pop_front() {
+                match dropped {
+                    FrameTexture::Patch(_) => self.skip_patch(at),
+                    FrameTexture::Whole(_) => self.skip_whole_texture(at),
+                    FrameTexture::Refinement(_) => {}
+                }
+            }
             self.notice(Notice::Damaged(
                 "too many textures ahead of the frames: the oldest dropped".into(),
             ));
@@ -689,6 +712,7 @@ impl Decoder {
             self.reference_uses.clear();
             self.refinable = None;
             self.out_of_step = false;
+            self.reference0_stale = false;
         }
         let pels = h.width as u64 * h.height as u64;
         if pels > self.config.max_pixels {
@@ -782,6 +806,22 @@ impl Decoder {
         if self.synth.is_none() {
             return; // the protocol delivers no frame before a header
         }
+        // Textures of frames that went by unshown first (they are older than any switch
+        // or restart of this frame): skipped.
+        while let Some(&(at, _)) = self.texture_at.front() {
+            if at >= index {
+                break;
+            }
+            if let Some((at, texture)) = self.texture_at.pop_front() {
+                match texture {
+                    FrameTexture::Patch(_) => self.skip_patch(at),
+                    FrameTexture::Whole(_) => self.skip_whole_texture(at),
+                    FrameTexture::Refinement(_) => {
+                        self.notice(Notice::ReferenceSkipped { frame: at })
+                    }
+                }
+            }
+        }
         while let Some(&(at, reference, restart)) = self.reference_uses.front() {
             if at > index {
                 break;
@@ -790,7 +830,7 @@ impl Decoder {
             if restart {
                 // The encoder dropped reference 1 and draws from reference 0 again: so
                 // does this decoder, in step from here whatever it skipped.
-                if std::mem::take(&mut self.out_of_step) {
+                if std::mem::take(&mut self.out_of_step) && !self.reference0_stale {
                     self.notice(Notice::BackInStep { frame: at });
                 }
                 if let Some(s) = &mut self.synth {
@@ -815,9 +855,9 @@ impl Decoder {
                             self.summary.reference_switches += 1;
                         }
                     }
-                    // A decoder that joined after the patch (SPEC §4.8): it keeps the
-                    // reference it has, as for a texture it could not bind.
-                    Ok(false) => self.notice(Notice::ReferenceSkipped { frame: at }),
+                    // A decoder that joined after the patch, or lost it (SPEC §4.8): it
+                    // keeps the reference it has, out of step.
+                    Ok(false) => self.skip_patch(at),
                     Err(e) => self.notice(Notice::Damaged(e.to_string())),
                 }
             }
@@ -833,13 +873,17 @@ impl Decoder {
             let Some((at, texture)) = self.texture_at.pop_front() else {
                 break;
             };
-            let patch = matches!(texture, FrameTexture::Patch(_));
-            if patch && (at < index || !self.in_step(Origin::Stream(origin))) {
-                self.skip_patch(at);
-            } else if at < index {
-                self.notice(Notice::ReferenceSkipped { frame: at });
-            } else if let Some(picture) = self.bind_texture(texture, &values, at) {
-                patched = Some(picture);
+            let drawn = Self::drawn_as_sent(Origin::Stream(origin));
+            match texture {
+                FrameTexture::Patch(_) if !self.in_step(Origin::Stream(origin)) => {
+                    self.skip_patch(at)
+                }
+                FrameTexture::Whole(_) if !drawn => self.skip_whole_texture(at),
+                texture => {
+                    if let Some(picture) = self.bind_texture(texture, &values, at) {
+                        patched = Some(picture);
+                    }
+                }
             }
         }
         let Some(synth) = &mut self.synth else {
@@ -903,6 +947,9 @@ impl Decoder {
                 // A whole texture is both ends' only reference: in step again.
                 if bound.is_ok() {
                     self.out_of_step = false;
+                    self.reference0_stale = false;
+                } else {
+                    self.reference0_stale = true;
                 }
                 (bound, None)
             }
@@ -916,7 +963,12 @@ impl Decoder {
             }
             FrameTexture::Patch(patch) => match s.patch_reference(values, &patch) {
                 Ok(picture) => (Ok(()), Some(picture)),
-                Err(e) => (Err(e), None),
+                Err(e) => {
+                    // Not added as the encoder added it: out of step.
+                    self.notice(Notice::Damaged(e.to_string()));
+                    self.skip_patch(index);
+                    return None;
+                }
             },
         };
         match bound {
@@ -937,11 +989,25 @@ impl Decoder {
     /// when the frame's values were concealed, or a patch was skipped since the last
     /// restart (SPEC §4.8).
     fn in_step(&self, origin: Origin) -> bool {
-        !self.out_of_step
-            && !matches!(
-                origin,
-                Origin::Stream(FrameOrigin::Concealed) | Origin::Repeated
-            )
+        !self.out_of_step && !self.reference0_stale && Self::drawn_as_sent(origin)
+    }
+
+    /// Whether a frame of `origin` has the encoder's values.
+    fn drawn_as_sent(origin: Origin) -> bool {
+        !matches!(
+            origin,
+            Origin::Stream(FrameOrigin::Concealed) | Origin::Repeated
+        )
+    }
+
+    /// A whole texture (codec 2) this decoder cannot take at the encoder's state (its
+    /// frame concealed or never shown): skipped (SPEC §4.2); the reference it has stays,
+    /// and until a whole texture is bound no patch is added (SPEC §4.8).
+    fn skip_whole_texture(&mut self, frame: u64) {
+        self.notice(Notice::ReferenceSkipped { frame });
+        self.refinable = None;
+        self.reference0_stale = true;
+        self.skip_patch(frame);
     }
 
     /// A patch this decoder cannot add as the encoder did: skipped, and from here the

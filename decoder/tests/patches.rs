@@ -372,29 +372,45 @@ fn after_every_loss_the_restart_brings_back_the_loss_free_frames() {
     config.frame_count = Some(frames.len() as u64);
     config.calibration = Some(calibration);
     let mut encoder = Encoder::new(model, config).unwrap();
+    encoder.keep_reconstructed(true);
     let mut packets = Vec::new();
+    let mut patched: Vec<u64> = Vec::new();
+    let mut patch_lost = None;
     let mut lost = Vec::new();
     let mut refresh_at = None;
     let mut parameters = 0;
     for (n, f) in frames.iter().enumerate() {
         if refresh_at == Some(n) {
-            encoder.request_refresh();
+            encoder.request_refresh_after_loss();
             refresh_at = None;
         }
         encoder.send_frame(f.clone()).unwrap();
         while let Some(p) = encoder.receive_packet() {
             if p.kind == PacketKind::Parameters {
                 parameters += 1;
-                // Every fourth Parameters packet is lost; the report comes 4 frames on.
-                if parameters % 4 == 0 && refresh_at.is_none() {
+                // The packet that carries a patched frame is lost, and every fourth
+                // other; the report comes 4 frames on.
+                let newest = patched.last().copied();
+                let carries_patch =
+                    newest.is_some_and(|k| k + 20 >= n as u64) && newest != patch_lost;
+                if (carries_patch || parameters % 4 == 0) && refresh_at.is_none() {
+                    if carries_patch {
+                        patch_lost = newest;
+                    }
                     lost.push(packets.len());
                     refresh_at = Some(n + 4);
                 }
             }
             packets.push(p);
         }
+        patched.extend(
+            encoder
+                .take_reference_pictures()
+                .into_iter()
+                .map(|(k, _)| k),
+        );
     }
-    encoder.flush().unwrap();
+    let stats = encoder.flush().unwrap();
     while let Some(p) = encoder.receive_packet() {
         packets.push(p);
     }
@@ -418,23 +434,109 @@ fn after_every_loss_the_restart_brings_back_the_loss_free_frames() {
     eprintln!("{} losses; frames that differ: {differ:?}", lost.len());
     assert!(lost.len() >= 5, "{} losses", lost.len());
     assert!(!differ.is_empty(), "the losses changed nothing");
-    // From each Refresh to a packet's length before the next lost packet went out: the
-    // loss-free frames.
-    let mut checked = 0;
-    for (k, &i) in lost.iter().enumerate() {
-        // The Refresh asked for 4 frames after the loss (when the 2-s window has room).
-        let asked = packets[i].frame + 4;
-        let from = packets
-            .iter()
-            .find(|p| p.kind == PacketKind::Refresh && p.frame >= asked)
-            .map_or(360, |p| p.frame as usize);
-        let to = lost
-            .get(k + 1)
-            .map_or(360, |&j| (packets[j].frame as usize).saturating_sub(16));
-        for f in from..to.min(360) {
-            assert!(same[f], "frame {f}: after the restart of loss {k}");
-            checked += 1;
+    // Patches fell on lost frames (the decoder went out of step), and the restarts
+    // (after a loss report, only with a patch in the last 3 s) brought it back.
+    let skipped = lossy
+        .notices
+        .iter()
+        .filter(|n| matches!(n, Notice::OutOfStep { .. }))
+        .count();
+    assert!(skipped >= 1 && !patched.is_empty(), "{skipped} {patched:?}");
+    assert!(stats.reference_restarts >= skipped as u64, "{stats:?}");
+    // Out of step from each OutOfStep notice to the next BackInStep: drawn from
+    // reference 0 alone. Elsewhere, every frame drawn from the encoder's values is the
+    // loss-free frame: no patch was ever added to a picture the encoder did not draw.
+    let mut out_of_step = vec![false; 360];
+    let mut since = None;
+    for n in &lossy.notices {
+        match *n {
+            Notice::OutOfStep { frame } => since = Some(frame as usize),
+            Notice::BackInStep { frame } => {
+                if let Some(a) = since.take() {
+                    out_of_step[a..frame as usize]
+                        .iter_mut()
+                        .for_each(|o| *o = true);
+                }
+            }
+            _ => {}
         }
     }
-    assert!(checked > 100, "{checked} frames checked");
+    if let Some(a) = since {
+        out_of_step[a..].iter_mut().for_each(|o| *o = true);
+    }
+    let (header, texture) = header_and_texture(&stream(&[]));
+    let mut plain =
+        facecodec_synthesis::Synthesizer::new(candide::Model::candide3(), &header).unwrap();
+    plain.set_texture(texture).unwrap();
+    let (mut in_step, mut outside) = (0, 0);
+    for f in 0..360 {
+        let concealed = matches!(
+            lossy.origins[f],
+            facecodec_decoder::Origin::Stream(facecodec_protocol::FrameOrigin::Concealed)
+        );
+        if out_of_step[f] {
+            let expected = plain.render(&lossy.values[f]).unwrap();
+            assert!(
+                lossy.frames[f] == expected,
+                "frame {f}: out of step, not reference 0"
+            );
+            outside += 1;
+        } else if !concealed {
+            assert!(same[f], "frame {f}: in step, not the loss-free frame");
+            in_step += 1;
+        }
+    }
+    assert!(
+        in_step >= 30 && outside >= 30,
+        "{in_step} in step, {outside} out of step"
+    );
+}
+
+/// A Refresh asked for after a loss restarts the references only after a recent patch;
+/// for a receiver that joins, always once reference 1 exists or patches are on; never
+/// in a stream without patches (whose bytes stay what they were).
+#[test]
+fn restarts_come_only_where_a_receiver_may_be_out_of_step() {
+    let frames = clip_back_and_forth(240);
+    let off = encode_frames_with(
+        &frames,
+        1000.0,
+        |c| c.texture_updates = TextureUpdates::off(),
+        |e, n| match n {
+            60 => e.request_refresh_after_loss(),
+            120 => e.request_refresh(),
+            _ => {}
+        },
+    );
+    assert_eq!(off.stats.reference_restarts, 0);
+    let first_patch = long_encode(1000.0).reference_pictures[0].0 as usize;
+    let at = |n: usize| {
+        encode_frames_with(
+            &frames,
+            1000.0,
+            |_| {},
+            move |e, k| {
+                if k == n {
+                    e.request_refresh_after_loss();
+                }
+            },
+        )
+        .stats
+        .reference_restarts
+    };
+    // A loss report 1 s after the first patch: it may concern it.
+    assert_eq!(at(first_patch + 30), 1);
+    // Before any patch: nothing the receiver could have skipped.
+    assert_eq!(at(first_patch.saturating_sub(1).max(1)), 0);
+    let join = encode_frames_with(
+        &frames,
+        1000.0,
+        |_| {},
+        |e, n| {
+            if n == 2 {
+                e.request_refresh();
+            }
+        },
+    );
+    assert_eq!(join.stats.reference_restarts, 1);
 }

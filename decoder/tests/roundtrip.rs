@@ -541,3 +541,68 @@ fn patches_only(notices: &[facecodec_decoder::Notice]) -> bool {
         .iter()
         .all(|n| matches!(n, facecodec_decoder::Notice::Patched { .. }))
 }
+
+/// A new texture (codec 2) whose frame the decoder concealed (the Refresh it comes with
+/// was lost) is skipped (SPEC §4.2), and with it every patch until a whole texture is
+/// bound: the decoder's reference 0 is not the encoder's, and a patch drawn on the
+/// encoder's would be added to another picture (SPEC §4.8).
+#[test]
+fn a_new_texture_on_a_concealed_frame_is_skipped_with_the_patches_after_it() {
+    use facecodec_decoder::Notice;
+    let (encoded, _) = encode_with_recalibration(always_texture());
+    let refresh = encoded
+        .packets
+        .iter()
+        .position(|p| p.kind == PacketKind::Refresh && p.frame == 15)
+        .expect("frame 15's Refresh");
+    let mut bytes = facecodec_protocol::signature().to_vec();
+    for (i, p) in encoded.packets.iter().enumerate() {
+        if i != refresh {
+            bytes.extend(&p.data);
+        }
+    }
+    let d = decode_bytes(&bytes, 1000);
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    assert_eq!(d.frames.len(), 30);
+    assert!(
+        d.notices.contains(&Notice::ReferenceSkipped { frame: 15 }),
+        "{:?}",
+        d.notices
+    );
+    assert!(!d.notices.contains(&Notice::NewReference { frame: 15 }));
+    assert!(
+        !d.notices
+            .iter()
+            .any(|n| matches!(n, Notice::Patched { frame } if *frame >= 15)),
+        "{:?}",
+        d.notices
+    );
+    // Every frame from 15 on is drawn from the start-up texture it kept.
+    let header = match &encoded.packets[0].packet {
+        facecodec_protocol::Packet::Header(h) => (**h).clone(),
+        other => panic!("{other:?}"),
+    };
+    let mut kept =
+        facecodec_synthesis::Synthesizer::new(candide::Model::candide3(), &header).unwrap();
+    let mut stream = facecodec_protocol::StreamDecoder::new(&candide::Model::candide3());
+    for e in stream.feed(&encoded.bytes).unwrap() {
+        match e {
+            facecodec_protocol::StreamEvent::Texture {
+                frame,
+                at_frame: false,
+                ..
+            } => kept.set_texture(frame).unwrap(),
+            facecodec_protocol::StreamEvent::Refinement {
+                frame_index: 0,
+                patch,
+            } => kept.refine_texture(&patch).unwrap(),
+            _ => {}
+        }
+    }
+    for f in 15..30 {
+        assert!(
+            d.frames[f] == kept.render(&d.values[f]).unwrap(),
+            "frame {f}: not drawn from the texture kept"
+        );
+    }
+}

@@ -597,7 +597,11 @@ impl Stream {
         if let Some(pending) = self.pending_reference.take() {
             return self.push_reference(frame, pending, out);
         }
-        if std::mem::take(&mut self.back_to_whole_texture) && patch_rate(&self.config) > 0.0 {
+        // Also when the rate leaves patches nothing now: reference 1 may be kept from
+        // before, and the next patch must mean the same at both ends.
+        if std::mem::take(&mut self.back_to_whole_texture)
+            && (patch_rate(&self.config) > 0.0 || self.synth.has_reference(1))
+        {
             // A receiver that lost a patch's frame skipped it and every one after: a
             // restart (SPEC §4.8) puts both ends back on reference 0, in step.
             self.send_restart(out)?;

@@ -699,6 +699,12 @@ impl Packet {
                 }
                 // The flags byte of version 1.3, absent in 1.2 (a 1.2 decoder ignores it).
                 let flags = r.rest().first().copied().unwrap_or(0);
+                if flags & 1 != 0 && reference != 0 {
+                    return Err(ProtocolError::invalid(
+                        "UseReference",
+                        "a restart names reference 0",
+                    ));
+                }
                 Packet::UseReference {
                     frame_index,
                     reference,

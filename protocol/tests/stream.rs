@@ -485,6 +485,12 @@ fn a_restart_is_a_trailing_flag_byte() {
     let bytes = restart.to_bytes().unwrap();
     assert_eq!(&bytes[..5], &[kind::USE_REFERENCE, 3, 7, 0, 1]);
     assert_eq!(decode_packet(&bytes).unwrap(), restart);
+    // A restart names reference 0: one naming 1 is damage.
+    let mut bad = bytes.clone();
+    bad[3] = 1;
+    let crc = facecodec_protocol::crc16(&bad[..5]);
+    bad[5..7].copy_from_slice(&crc.to_le_bytes());
+    assert!(decode_packet(&bad).is_err());
 }
 
 /// A UseReference packet (SPEC §4.8) naming a reference other than 0 or 1 is damage.

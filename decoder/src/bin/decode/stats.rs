@@ -28,8 +28,8 @@ pub struct DecodeStats {
     pub reference_switches: u64,
     /// Refinements of a whole texture's face added (codec 4, SPEC §4.2.2).
     pub refinements: u64,
-    /// Patches skipped because their frame was concealed or never shown: the decoder
-    /// drew from the start-up texture until the encoder restarted (SPEC §4.8).
+    /// Times the decoder went out of step (a patch whose frame was concealed or never
+    /// shown): it drew from the last whole texture until the encoder restarted (SPEC §4.8).
     pub out_of_step: u64,
     /// Frames shown while the encoder said it had lost the face (the last good face
     /// held, or the mesh's fit).
