@@ -597,43 +597,11 @@ impl Decoder {
                 frame,
                 frame_index,
                 at_frame: true,
-            } => match self
-                .last
-                .as_ref()
-                .map(|l| (l.index, l.values.clone(), l.origin))
-            {
-                Some((index, _, origin))
-                    if index == frame_index && !Self::drawn_as_sent(origin) =>
-                {
-                    self.skip_whole_texture(frame_index);
-                }
-                Some((index, values, _)) if index == frame_index => {
-                    self.bind_texture(FrameTexture::Whole(frame), &values, frame_index);
-                }
-                _ if frame_index >= self.next_index => {
-                    self.wait_for_frame(frame_index, FrameTexture::Whole(frame));
-                }
-                _ => self.skip_whole_texture(frame_index),
-            },
+            } => self.texture_at_frame(frame_index, FrameTexture::Whole(frame)),
             // A patch on a frame's picture (SPEC §4.2, codec 3): the same, on the
             // picture the frame shows.
             StreamEvent::Patch { frame_index, patch } => {
-                match self
-                    .last
-                    .as_ref()
-                    .map(|l| (l.index, l.values.clone(), l.origin))
-                {
-                    Some((index, _, origin)) if index == frame_index && !self.in_step(origin) => {
-                        self.skip_patch(frame_index);
-                    }
-                    Some((index, values, _)) if index == frame_index => {
-                        self.bind_texture(FrameTexture::Patch(patch), &values, frame_index);
-                    }
-                    _ if frame_index >= self.next_index => {
-                        self.wait_for_frame(frame_index, FrameTexture::Patch(patch));
-                    }
-                    _ => self.skip_patch(frame_index),
-                }
+                self.texture_at_frame(frame_index, FrameTexture::Patch(patch))
             }
             // A refinement of the whole texture of its frame index (SPEC §4.2.2, codec
             // 4): added now if that texture is reference 0, after it if it waits for its
@@ -690,10 +658,8 @@ impl Decoder {
     fn wait_for_frame(&mut self, frame_index: u64, texture: FrameTexture) {
         if self.texture_at.len() >= MAX_WAITING {
             if let Some((at, dropped)) = self.texture_at.pop_front() {
-                match dropped {
-                    FrameTexture::Patch(_) => self.skip_patch(at),
-                    FrameTexture::Whole(_) => self.skip_whole_texture(at),
-                    FrameTexture::Refinement(_) => {}
+                if !matches!(dropped, FrameTexture::Refinement(_)) {
+                    self.skip_texture(at, &dropped);
                 }
             }
             self.notice(Notice::Damaged(
@@ -813,13 +779,7 @@ impl Decoder {
                 break;
             }
             if let Some((at, texture)) = self.texture_at.pop_front() {
-                match texture {
-                    FrameTexture::Patch(_) => self.skip_patch(at),
-                    FrameTexture::Whole(_) => self.skip_whole_texture(at),
-                    FrameTexture::Refinement(_) => {
-                        self.notice(Notice::ReferenceSkipped { frame: at })
-                    }
-                }
+                self.skip_texture(at, &texture);
             }
         }
         while let Some(&(at, reference, restart)) = self.reference_uses.front() {
@@ -873,17 +833,10 @@ impl Decoder {
             let Some((at, texture)) = self.texture_at.pop_front() else {
                 break;
             };
-            let drawn = Self::drawn_as_sent(Origin::Stream(origin));
-            match texture {
-                FrameTexture::Patch(_) if !self.in_step(Origin::Stream(origin)) => {
-                    self.skip_patch(at)
-                }
-                FrameTexture::Whole(_) if !drawn => self.skip_whole_texture(at),
-                texture => {
-                    if let Some(picture) = self.bind_texture(texture, &values, at) {
-                        patched = Some(picture);
-                    }
-                }
+            if !self.can_take(&texture, Origin::Stream(origin)) {
+                self.skip_texture(at, &texture);
+            } else if let Some(picture) = self.bind_texture(texture, &values, at) {
+                patched = Some(picture);
             }
         }
         let Some(synth) = &mut self.synth else {
@@ -990,6 +943,48 @@ impl Decoder {
     /// restart (SPEC §4.8).
     fn in_step(&self, origin: Origin) -> bool {
         !self.out_of_step && !self.reference0_stale && Self::drawn_as_sent(origin)
+    }
+
+    /// A texture taken at frame `frame_index`'s decoded state (codecs 2 and 3): bound
+    /// now if that frame is the last one out, waiting if it is still to come, skipped
+    /// if it went by.
+    fn texture_at_frame(&mut self, frame_index: u64, texture: FrameTexture) {
+        match self
+            .last
+            .as_ref()
+            .map(|l| (l.index, l.values.clone(), l.origin))
+        {
+            Some((index, values, origin)) if index == frame_index => {
+                if self.can_take(&texture, origin) {
+                    self.bind_texture(texture, &values, frame_index);
+                } else {
+                    self.skip_texture(frame_index, &texture);
+                }
+            }
+            _ if frame_index >= self.next_index => self.wait_for_frame(frame_index, texture),
+            _ => self.skip_texture(frame_index, &texture),
+        }
+    }
+
+    /// Whether `texture` can be taken on a frame of `origin` as the encoder took it: a
+    /// whole texture on a frame drawn from the encoder's values, a patch only in step
+    /// too (SPEC §4.8).
+    fn can_take(&self, texture: &FrameTexture, origin: Origin) -> bool {
+        match texture {
+            FrameTexture::Patch(_) => self.in_step(origin),
+            FrameTexture::Whole(_) => Self::drawn_as_sent(origin),
+            FrameTexture::Refinement(_) => true,
+        }
+    }
+
+    /// A texture that cannot be taken as the encoder took it, skipped (a patch or a
+    /// whole texture puts the decoder out of step).
+    fn skip_texture(&mut self, frame: u64, texture: &FrameTexture) {
+        match texture {
+            FrameTexture::Patch(_) => self.skip_patch(frame),
+            FrameTexture::Whole(_) => self.skip_whole_texture(frame),
+            FrameTexture::Refinement(_) => self.notice(Notice::ReferenceSkipped { frame }),
+        }
     }
 
     /// Whether a frame of `origin` has the encoder's values.

@@ -604,7 +604,7 @@ impl Stream {
         {
             // A receiver that lost a patch's frame skipped it and every one after: a
             // restart (SPEC §4.8) puts both ends back on reference 0, in step.
-            self.send_restart(out)?;
+            self.send_use_reference(0, true, out)?;
             self.synth.forget_patched_reference()?;
             self.reference_psnr[1] = f64::NAN;
         }
@@ -963,7 +963,7 @@ impl Stream {
             self.synth.use_reference(other)?;
             let other_psnr = self.probe_psnr(frame, x, rect)?;
             if other_psnr > psnr + REFERENCE_SWITCH_DB {
-                self.send_use_reference(other as u8, out)?;
+                self.send_use_reference(other as u8, false, out)?;
                 psnr = other_psnr;
             } else {
                 self.synth.use_reference(current)?;
@@ -988,27 +988,14 @@ impl Stream {
     }
 
     /// Tells the decoder to draw from `reference` from this frame on (SPEC §4.8), out of
-    /// the texture updates' budget.
+    /// the texture updates' budget; `restart`: reference 1 dropped at both ends.
     fn send_use_reference(
-        &mut self,
-        reference: u8,
-        out: &mut VecDeque<EncodedPacket>,
-    ) -> Result<(), EncoderError> {
-        self.send_reference_packet(reference, false, out)
-    }
-
-    /// Reference 1 dropped and reference 0 drawn from, at both ends (SPEC §4.8).
-    fn send_restart(&mut self, out: &mut VecDeque<EncodedPacket>) -> Result<(), EncoderError> {
-        self.restarts += 1;
-        self.send_reference_packet(0, true, out)
-    }
-
-    fn send_reference_packet(
         &mut self,
         reference: u8,
         restart: bool,
         out: &mut VecDeque<EncodedPacket>,
     ) -> Result<(), EncoderError> {
+        self.restarts += u64::from(restart);
         let packet = Packet::UseReference {
             frame_index: self.frames,
             reference,
