@@ -504,6 +504,8 @@ pub fn coverage(
 }
 
 /// [`coverage`] into reused buffers (analysis calls it once per Gauss-Newton step).
+/// Always inlined: analysis compiles its own copy for the processor's wider lanes.
+#[inline(always)]
 pub fn coverage_into(
     points: &[ImagePoint],
     faces: &[[u16; 3]],

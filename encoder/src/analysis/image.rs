@@ -137,7 +137,7 @@ impl GradientImage {
 
     /// The top-left index of the 2x2 neighbourhood of (x, y), clamped, and its bilinear
     /// weights (w00, w10, w01, w11).
-    #[inline]
+    #[inline(always)]
     fn bilinear(&self, x: f32, y: f32) -> (usize, [f32; 4]) {
         let x = x.clamp(0.0, (self.width - 1) as f32);
         let y = y.clamp(0.0, (self.height - 1) as f32);
@@ -156,14 +156,14 @@ impl GradientImage {
         )
     }
 
-    #[inline]
+    #[inline(always)]
     fn interpolate(&self, plane: &[f32], i: usize, w: [f32; 4]) -> f32 {
         let j = i + self.width;
         w[0] * plane[i] + w[1] * plane[i + 1] + w[2] * plane[j] + w[3] * plane[j + 1]
     }
 
     /// Bilinear look-up of value and gradients; (x, y) must be inside (see `contains`).
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, x: f32, y: f32) -> Sample {
         let (i, w) = self.bilinear(x, y);
         if self.texels.is_empty() {
@@ -190,7 +190,7 @@ impl GradientImage {
 
     /// Catmull-Rom (bicubic) look-up of the value: far less blur than bilinear.
     /// Borders replicated.
-    #[inline]
+    #[inline(always)]
     pub fn value_cubic(&self, x: f32, y: f32) -> f32 {
         let (w, h) = (self.width, self.height);
         if w < 4 || h < 4 {

@@ -157,6 +157,7 @@ pub struct ProjectedJacobians {
 
 impl ProjectedJacobians {
     /// Fills positions and Jacobians for every vertex (`with_jacobian` false: positions only).
+    #[inline(always)]
     pub fn compute(
         &mut self,
         model: &Model,

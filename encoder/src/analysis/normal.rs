@@ -56,7 +56,7 @@ impl NormalEquations {
         self.used = 0;
     }
 
-    #[inline]
+    #[inline(always)]
     pub(super) fn add(&mut self, row: &[f32], residual: f32, weight: f32) {
         let (chunk, lane) = (self.filled / 8, self.filled % 8);
         for (p, &value) in row[..self.size].iter().enumerate() {
@@ -72,6 +72,7 @@ impl NormalEquations {
     }
 
     /// Adds the gathered rows; an incomplete batch is padded with zero rows.
+    #[inline(always)]
     pub(super) fn flush(&mut self) {
         if self.filled == 0 {
             return;
@@ -102,7 +103,7 @@ impl NormalEquations {
 }
 
 /// Σ a·b over 8-lane chunks, summed per lane first (so it vectorises).
-#[inline]
+#[inline(always)]
 fn lane_dot(a: &[[f32; 8]], b: &[[f32; 8]]) -> f32 {
     let mut acc = [0f32; 8];
     for (ca, cb) in a.iter().zip(b) {
@@ -117,6 +118,7 @@ impl NormalEquations {
     /// Adds a mesh accumulation, assembled with the vertex Jacobians `rows` (per
     /// vertex the ∂j row then the ∂i row over the n geometric parameters), into this
     /// system of n + 2 parameters (geometry, then gain and offset).
+    #[inline(always)]
     pub(super) fn absorb(&mut self, mesh: &MeshNormalEquations, rows: &[f32]) {
         let n = mesh.n;
         let np = self.size;
@@ -278,7 +280,7 @@ impl MeshNormalEquations {
     /// One row: a point at barycentric `weights` of face `face` (corners `corners`),
     /// image gradient `gradient` there, photometric columns `photometric`, residual and
     /// robust weight.
-    #[inline]
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)] // one row's parts, named
     pub(super) fn add(
         &mut self,
