@@ -125,19 +125,31 @@ pub(crate) fn fps(frames: usize, time: Duration) -> f64 {
 }
 
 /// The setting column of a facecodec point.
-pub fn facecodec_setting(bitrate_bps: f64) -> String {
-    format!("{bitrate_bps} bit/s")
+pub fn facecodec_setting(bitrate_bps: f64, texture_share: Option<f64>) -> String {
+    match texture_share {
+        Some(share) => format!("{bitrate_bps} bit/s, texture share {share}"),
+        None => format!("{bitrate_bps} bit/s"),
+    }
 }
 
-/// Encodes `original` at `bitrate_bps` with the library's defaults (those of `encode
-/// FILE --bitrate B`), decodes it, and measures it.
+/// What a facecodec point sets; everything else is the library's default.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FacecodecOptions {
+    pub bitrate_bps: f64,
+    /// `encode --texture-share`: the share of the rate for texture patches.
+    pub texture_share: Option<f64>,
+}
+
+/// Encodes `original` with the library's defaults (those of `encode FILE --bitrate B`)
+/// but for `options`, decodes it, and measures it.
 pub fn facecodec(
     original: &Original,
     model: &Model,
-    bitrate_bps: f64,
+    options: FacecodecOptions,
     sheet_indices: &[u64],
     progress: &dyn Progress,
 ) -> Result<PointResult, SweepError> {
+    let bitrate_bps = options.bitrate_bps;
     let mut config = EncoderConfig::new(original.format);
     config.bitrate_bps = bitrate_bps;
     config.frame_count = Some(original.frames.len() as u64);
@@ -145,6 +157,9 @@ pub fn facecodec(
     config.backfill_before_face = true;
     // The reports say on which frames the encoder ran the face mesh.
     config.frame_reports = true;
+    if let Some(share) = options.texture_share {
+        config.texture_updates.share = share;
+    }
     let mut consulted = vec![false; original.frames.len()];
     let mut stream = facecodec_protocol::signature().to_vec();
     let start = Instant::now();
@@ -215,7 +230,7 @@ pub fn facecodec(
     let row = Row {
         sequence: original.name.clone(),
         codec: FACECODEC.into(),
-        setting: facecodec_setting(bitrate_bps),
+        setting: facecodec_setting(bitrate_bps, options.texture_share),
         frames: Some(frames as u64),
         size: original.size(),
         target_bps: Some(bitrate_bps),

@@ -49,6 +49,13 @@ pub struct DenseOptions {
     /// Gauss-Newton iterations per level, finest last.
     pub iterations_coarse: usize,
     pub iterations_fine: usize,
+    /// Of the finest level's iterations, the first this many look at every other sample
+    /// in each direction where that level samples every pixel (a small face, QCIF),
+    /// without the anti-aliased eye boxes, and hold the units that move less than
+    /// `min_unit_motion` per sample there (as a coarse level does): the state is still
+    /// far from the answer then, and a quarter of the samples moves it as far. The
+    /// last iterations see every pixel. See [`DenseOptions::default`] for the figures.
+    pub sparse_iterations_fine: usize,
     /// At most this many samples per level (the finest level is strided to fit).
     pub max_samples: usize,
     /// At most this many samples on each coarser level (a regular subset).
@@ -99,6 +106,14 @@ impl Default for DenseOptions {
             // point-sampled synthetic eyelid at 0.035 mean error.
             iterations_coarse: 6,
             iterations_fine: 4,
+            // Measured: 0.81 of the encode time of deadline_qcif; without texture patches
+            // (whose schedule makes every cell swing by ±0.3 dB for any change) the face
+            // PSNR of the shared QCIF sequences at 1000 and 2000 bit/s within 0.02 dB;
+            // synthetic errors within their targets (the point-sampled one's roll error
+            // 0.008° → 0.022°, its lid 0.026 → 0.028, against 0.03). One sparse
+            // iteration saved half as much; sparse steps at CIF (stride 3 → 6) cost akiyo
+            // 0.44 dB at 1000 bit/s.
+            sparse_iterations_fine: 2,
             max_samples: 3000,
             max_coarse_samples: 600,
             coarse_stop_motion: 0.2,
@@ -165,6 +180,8 @@ pub struct DenseEstimator {
     normal: NormalEquations,
     /// Every other row (one triangle each).
     mesh: MeshNormalEquations,
+    /// This step is one of the sparse first finest ones (`sparse_iterations_fine`).
+    sparse_step: bool,
 }
 
 impl DenseEstimator {
@@ -295,6 +312,7 @@ impl DenseEstimator {
             channel_motions: Vec::new(),
             normal: NormalEquations::default(),
             mesh,
+            sparse_step: false,
         })
     }
 
@@ -371,10 +389,11 @@ impl DenseEstimator {
         }
         // A unit that moves its vertices by less than `min_unit_motion` pixels per unit at
         // a coarse level is not seen there (the eyelids at QCIF/2): it keeps its value
-        // until a finer level.
-        if level > 0 {
+        // until a finer level. On a sparse step, per sample of its doubled stride.
+        if level > 0 || self.sparse_step {
+            let per_sample = if self.sparse_step { 0.5 } else { 1.0 };
             for k in 0..self.basis.channels.len() {
-                if self.channel_motions[k] < self.options.min_unit_motion {
+                if self.channel_motions[k] * per_sample < self.options.min_unit_motion {
                     let p = 6 + k;
                     for q in 0..np {
                         h[p * np + q] = 0.0;
@@ -481,7 +500,11 @@ impl DenseEstimator {
         self.projection.image_points_into(&mut self.points);
         // Rasterise only the sample grid (pixels 1 + k·stride): barycentric weights and
         // depth are affine, so they are the same as at full size, for 1/stride² the work.
-        let stride = lv.stride;
+        let stride = if self.sparse_step {
+            2 * lv.stride
+        } else {
+            lv.stride
+        };
         // Only the cells of the face's bounding box: the rasteriser clears and the loop
         // below visits the face's area, not the frame's (17 % of a QCIF encode).
         let [cells_x, cells_y] =
@@ -548,7 +571,7 @@ impl DenseEstimator {
         }));
         self.pixel_boxes.clear();
         let area_sampling = self.options.area_sampling;
-        if level == 0 && area_sampling {
+        if level == 0 && area_sampling && !self.sparse_step {
             self.find_fine_boxes(image);
             for b in 0..self.pixel_boxes.len() {
                 let region = self.pixel_boxes[b];
@@ -882,7 +905,10 @@ impl MotionEstimator for DenseEstimator {
             } else {
                 self.options.coarse_stop_motion
             };
-            for _ in 0..iterations {
+            for iteration in 0..iterations {
+                self.sparse_step = level == 0
+                    && self.levels[0].stride == 1
+                    && iteration < self.options.sparse_iterations_fine;
                 match self.step(level, &pyramid.levels[level], sigma) {
                     Some((s, motion)) => {
                         sigma = s;

@@ -33,6 +33,11 @@ pub struct Args {
         default_value = "300,600,1000,2000"
     )]
     pub rates: Vec<f64>,
+    /// Share of each rate for texture patches, 0..=0.9 (as `encode --texture-share`;
+    /// default: the encoder's). 0 measures the tracking alone: the patch schedule makes
+    /// each point's face PSNR swing by a few tenths of a dB for any small change.
+    #[arg(long, value_name = "SHARE")]
+    pub texture_share: Option<f64>,
     /// Output folder (created if missing).
     #[arg(long, short, value_name = "DIR", default_value = "sweep")]
     pub out: PathBuf,

@@ -15,7 +15,9 @@ use facecodec_quality::FrameQuality;
 use facecodec_sweep::ffmpeg::{Ffmpeg, Setting};
 use facecodec_sweep::original::{name_of, probe, Original};
 use facecodec_sweep::plot::RateAxis;
-use facecodec_sweep::point::{facecodec, facecodec_setting, work_frames, PointResult};
+use facecodec_sweep::point::{
+    facecodec, facecodec_setting, work_frames, FacecodecOptions, PointResult,
+};
 use facecodec_sweep::row::{read_csv, CsvOut, Row, FACECODEC};
 use facecodec_sweep::sheet::{render, SheetRow, SHEET_FRAMES};
 use facecodec_sweep::{plot, Progress, SweepError};
@@ -86,7 +88,10 @@ fn label(spec: &Spec) -> String {
 
 fn codec_and_setting(spec: &Spec) -> (String, String) {
     match spec {
-        Spec::Facecodec(b) => (FACECODEC.into(), facecodec_setting(*b)),
+        Spec::Facecodec(o) => (
+            FACECODEC.into(),
+            facecodec_setting(o.bitrate_bps, o.texture_share),
+        ),
         Spec::Compare(s) => (s.codec().into(), s.label()),
     }
 }
@@ -101,6 +106,13 @@ fn check_options(args: &Args) -> Result<(), Failure> {
         if !(MIN_BITRATE_BPS..=MAX_BITRATE_BPS).contains(&r) {
             return Err(usage(format!(
                 "--rates: {r} bit/s is outside {MIN_BITRATE_BPS}..={MAX_BITRATE_BPS}"
+            )));
+        }
+    }
+    if let Some(share) = args.texture_share {
+        if !(0.0..=0.9).contains(&share) {
+            return Err(usage(format!(
+                "--texture-share: {share} is outside 0..=0.9"
             )));
         }
     }
@@ -472,8 +484,8 @@ impl Context<'_> {
                 spec,
             } => {
                 let result = catch_unwind(AssertUnwindSafe(|| match (spec, self.ffmpeg) {
-                    (Spec::Facecodec(b), _) => {
-                        facecodec(&original, self.model, b, &sheet_indices, &progress)
+                    (Spec::Facecodec(options), _) => {
+                        facecodec(&original, self.model, options, &sheet_indices, &progress)
                     }
                     (Spec::Compare(s), Some(f)) => {
                         f.run(&original, s, self.workdir, &sheet_indices, &progress)
@@ -513,7 +525,12 @@ impl Context<'_> {
             .args
             .rates
             .iter()
-            .map(|&b| Spec::Facecodec(b))
+            .map(|&bitrate_bps| {
+                Spec::Facecodec(FacecodecOptions {
+                    bitrate_bps,
+                    texture_share: self.args.texture_share,
+                })
+            })
             .collect();
         if let Some(f) = self.ffmpeg {
             specs.extend(compare_specs(

@@ -4,6 +4,7 @@
 
 use facecodec_sweep::ffmpeg::Setting;
 use facecodec_sweep::original::Original;
+use facecodec_sweep::point::FacecodecOptions;
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
@@ -11,7 +12,7 @@ use std::time::Duration;
 /// One point of a sequence.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Spec {
-    Facecodec(f64),
+    Facecodec(FacecodecOptions),
     Compare(Setting),
 }
 
@@ -129,6 +130,13 @@ mod tests {
     use super::*;
     use facecodec_video::VideoFormat;
 
+    fn at(bitrate_bps: f64) -> FacecodecOptions {
+        FacecodecOptions {
+            bitrate_bps,
+            texture_share: None,
+        }
+    }
+
     fn original() -> Arc<Original> {
         Arc::new(Original {
             name: "a".into(),
@@ -151,7 +159,7 @@ mod tests {
             Some(Points {
                 original: original(),
                 sheet_indices: Arc::new(vec![]),
-                specs: vec![Spec::Facecodec(300.0), Spec::Facecodec(1000.0)],
+                specs: vec![Spec::Facecodec(at(300.0)), Spec::Facecodec(at(1000.0))],
             }),
         );
         assert!(matches!(
