@@ -504,7 +504,7 @@ pub fn coverage(
 }
 
 /// [`coverage`] into reused buffers (analysis calls it once per Gauss-Newton step).
-/// Always inlined: analysis compiles its own copy for the processor's wider lanes.
+/// Always inlined: analysis compiles it into one loop nest with its look-ups.
 #[inline(always)]
 pub fn coverage_into(
     points: &[ImagePoint],

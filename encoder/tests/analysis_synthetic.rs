@@ -202,3 +202,39 @@ fn a_frame_without_the_face_is_reported_as_loss() {
         visible_fraction: 0.0,
     };
 }
+
+/// However many sparse first iterations are asked for, the finest level's last one sees
+/// every pixel (and the eye boxes): asking for more than there are iterations is asking
+/// for all but the last, frame for frame the same analysis.
+#[test]
+fn the_last_finest_iteration_is_never_sparse() {
+    let model = Model::candide3();
+    let seq = sequence(&model);
+    let analyse = |sparse_iterations_fine: usize| -> Vec<String> {
+        let options = DenseOptions {
+            sparse_iterations_fine,
+            // Every pixel of the finest level (the sparse steps apply only there).
+            max_samples: 100_000,
+            ..DenseOptions::default()
+        };
+        let mut est = DenseEstimator::new(setup(&model, &seq, &Auv::TRACKED), options).unwrap();
+        assert!(
+            est.sample_counts()[0] > 3000,
+            "the finest level at stride 1"
+        );
+        seq.frames
+            .iter()
+            .take(20)
+            .map(|f| format!("{:?}", est.analyse(f).unwrap()))
+            .collect()
+    };
+    let fine = DenseOptions::default().iterations_fine;
+    assert!(fine >= 2, "a sparse and a full iteration");
+    let all_but_last = analyse(fine - 1);
+    assert!(
+        analyse(fine + 6) == all_but_last,
+        "more sparse steps than iterations"
+    );
+    // The sparse steps do change the analysis (so the comparison above means something).
+    assert!(analyse(0) != all_but_last, "sparse steps had no effect");
+}

@@ -248,6 +248,14 @@ fn bad_options_are_usage_errors_before_any_work() {
         (vec!["--av1-crf", "70"], "outside libaom's 0..=63"),
         (vec!["--jobs", "0"], "at least 1"),
         (vec!["--merge", "--sheets"], "cannot be used with"),
+        (
+            vec!["--texture-share", "1.5"],
+            "--texture-share: 1.5 is outside 0..=0.9",
+        ),
+        (
+            vec!["--merge", "--texture-share", "0"],
+            "cannot be used with",
+        ),
     ] {
         let mut all = vec![clip.to_str().unwrap(), "--out", dir.to_str().unwrap()];
         all.extend(args.iter().copied());

@@ -42,6 +42,10 @@ use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
 use glam::DVec3;
 
+/// How much sparser the sparse first finest steps sample
+/// ([`DenseOptions::sparse_iterations_fine`]).
+const SPARSE_STRIDE_FACTOR: usize = 2;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct DenseOptions {
     /// Pyramid levels (0 = choose from the frame size).
@@ -54,7 +58,8 @@ pub struct DenseOptions {
     /// without the anti-aliased eye boxes, and hold the units that move less than
     /// `min_unit_motion` per sample there (as a coarse level does): the state is still
     /// far from the answer then, and a quarter of the samples moves it as far. The
-    /// last iterations see every pixel. See [`DenseOptions::default`] for the figures.
+    /// last iteration always sees every pixel, and so do the others once a sparse step
+    /// has too few rows. See [`DenseOptions::default`] for the figures.
     pub sparse_iterations_fine: usize,
     /// At most this many samples per level (the finest level is strided to fit).
     pub max_samples: usize,
@@ -77,7 +82,8 @@ pub struct DenseOptions {
     /// On this many of the finest levels, compare in the current frame's pixels
     /// (render and compare) instead of the reference's; see [`DenseEstimator`].
     pub synthesis_levels: usize,
-    /// Below this image motion per unit (pixels) an AU is held at a coarse level.
+    /// Below this image motion per unit (pixels; per sample on a sparse finest step) an
+    /// AU is held at a coarse level and on the sparse finest steps.
     pub min_unit_motion: f32,
     /// Units of `fine_units` that move their vertices by less than this many pixels per
     /// unit on the finest level (the eyelids at QCIF) are compared in an anti-aliased
@@ -108,11 +114,13 @@ impl Default for DenseOptions {
             iterations_fine: 4,
             // Measured: 0.81 of the encode time of deadline_qcif; without texture patches
             // (whose schedule makes every cell swing by ±0.3 dB for any change) the face
-            // PSNR of the shared QCIF sequences at 1000 and 2000 bit/s within 0.02 dB;
-            // synthetic errors within their targets (the point-sampled one's roll error
-            // 0.008° → 0.022°, its lid 0.026 → 0.028, against 0.03). One sparse
-            // iteration saved half as much; sparse steps at CIF (stride 3 → 6) cost akiyo
-            // 0.44 dB at 1000 bit/s.
+            // PSNR of the shared QCIF sequences at 1000 and 2000 bit/s within 0.02 dB,
+            // at 300 bit/s (the rate control's own swings) −0.19 to +0.15;
+            // the synthetic sequences' faces are sampled at stride 2 and 3, so their errors
+            // are unchanged (sparse steps at every stride kept them within their targets:
+            // the point-sampled roll error 0.008° → 0.022°, its lid 0.026 → 0.028, against
+            // 0.03). One sparse iteration saved half as much; sparse steps at CIF (stride
+            // 3 → 6) cost akiyo 0.44 dB at 1000 bit/s.
             sparse_iterations_fine: 2,
             max_samples: 3000,
             max_coarse_samples: 600,
@@ -391,7 +399,11 @@ impl DenseEstimator {
         // a coarse level is not seen there (the eyelids at QCIF/2): it keeps its value
         // until a finer level. On a sparse step, per sample of its doubled stride.
         if level > 0 || self.sparse_step {
-            let per_sample = if self.sparse_step { 0.5 } else { 1.0 };
+            let per_sample = if self.sparse_step {
+                1.0 / SPARSE_STRIDE_FACTOR as f32
+            } else {
+                1.0
+            };
             for k in 0..self.basis.channels.len() {
                 if self.channel_motions[k] * per_sample < self.options.min_unit_motion {
                     let p = 6 + k;
@@ -501,7 +513,7 @@ impl DenseEstimator {
         // Rasterise only the sample grid (pixels 1 + k·stride): barycentric weights and
         // depth are affine, so they are the same as at full size, for 1/stride² the work.
         let stride = if self.sparse_step {
-            2 * lv.stride
+            SPARSE_STRIDE_FACTOR * lv.stride
         } else {
             lv.stride
         };
@@ -905,10 +917,14 @@ impl MotionEstimator for DenseEstimator {
             } else {
                 self.options.coarse_stop_motion
             };
+            // The sparse steps (render and compare at stride 1 only) never include the
+            // last iteration, and one with too few rows hands over to the full ones.
+            let mut sparse_allowed =
+                level == 0 && level < self.options.synthesis_levels && self.levels[0].stride == 1;
             for iteration in 0..iterations {
-                self.sparse_step = level == 0
-                    && self.levels[0].stride == 1
-                    && iteration < self.options.sparse_iterations_fine;
+                self.sparse_step = sparse_allowed
+                    && iteration < self.options.sparse_iterations_fine
+                    && iteration + 1 < iterations;
                 match self.step(level, &pyramid.levels[level], sigma) {
                     Some((s, motion)) => {
                         sigma = s;
@@ -916,9 +932,11 @@ impl MotionEstimator for DenseEstimator {
                             break;
                         }
                     }
+                    None if self.sparse_step => sparse_allowed = false,
                     None => break,
                 }
             }
+            self.sparse_step = false;
         }
         let index = self.frame_index;
         self.frame_index += 1;

@@ -74,7 +74,7 @@ pub struct Args {
     pub shard: Option<(usize, usize)>,
     /// The inputs are sweep.csv files (shards): writes their rows to DIR/sweep.csv and
     /// the plots of all of them.
-    #[arg(long, conflicts_with_all = ["rates", "jobs", "compare_ffmpeg", "av1_crf", "x264_kbps", "sheets", "per_frame", "shard", "model"])]
+    #[arg(long, conflicts_with_all = ["rates", "texture_share", "jobs", "compare_ffmpeg", "av1_crf", "x264_kbps", "sheets", "per_frame", "shard", "model"])]
     pub merge: bool,
     /// The Candide model file (.wfm) instead of the embedded Candide-3.1.6.
     #[arg(long, value_name = "FILE")]

@@ -309,7 +309,7 @@ fn summary_line(row: &Row) -> String {
         .tracking_error_p95_pct
         .map_or(String::new(), |p| format!("  tracking p95 {p:.1} % IOD"));
     format!(
-        "{:<16} {:<11} {:<17} {:>6} bit/s all-in ({:>5} after start-up)  face {} dB  frame {} dB  <15 dB: {}{tracking}  enc {} fps  dec {} fps",
+        "{:<16} {:<11} {:<27} {:>6} bit/s all-in ({:>5} after start-up)  face {} dB  frame {} dB  <15 dB: {}{tracking}  enc {} fps  dec {} fps",
         row.sequence,
         row.codec,
         row.setting,
