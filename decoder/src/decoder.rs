@@ -793,14 +793,7 @@ impl Decoder {
                 if std::mem::take(&mut self.out_of_step) && !self.reference0_stale {
                     self.notice(Notice::BackInStep { frame: at });
                 }
-                if let Some(s) = &mut self.synth {
-                    let before = s.current_reference();
-                    match s.forget_patched_reference() {
-                        Ok(()) if before != 0 => self.summary.reference_switches += 1,
-                        Ok(()) => {}
-                        Err(e) => self.notice(Notice::Damaged(e.to_string())),
-                    }
-                }
+                self.draw_from_reference0();
                 continue;
             }
             if self.out_of_step && reference == 1 {
@@ -1015,6 +1008,12 @@ impl Decoder {
         self.notice(Notice::OutOfStep { frame });
         self.out_of_step = true;
         self.summary.out_of_step += 1;
+        self.draw_from_reference0();
+    }
+
+    /// Drops the patched reference 1 and draws from reference 0, counted as a switch
+    /// when it was reference 1 that was drawn from.
+    fn draw_from_reference0(&mut self) {
         if let Some(s) = &mut self.synth {
             let before = s.current_reference();
             match s.forget_patched_reference() {

@@ -399,11 +399,7 @@ impl DenseEstimator {
         // a coarse level is not seen there (the eyelids at QCIF/2): it keeps its value
         // until a finer level. On a sparse step, per sample of its doubled stride.
         if level > 0 || self.sparse_step {
-            let per_sample = if self.sparse_step {
-                1.0 / SPARSE_STRIDE_FACTOR as f32
-            } else {
-                1.0
-            };
+            let per_sample = 1.0 / self.stride_factor() as f32;
             for k in 0..self.basis.channels.len() {
                 if self.channel_motions[k] * per_sample < self.options.min_unit_motion {
                     let p = 6 + k;
@@ -426,6 +422,16 @@ impl DenseEstimator {
         let new_sigma = robust_sigma(&mut self.residuals);
         let motion = self.step_motion(&delta[..n]) * (1u32 << level) as f64;
         Some((new_sigma, motion))
+    }
+
+    /// How many of the level's sample strides this step's samples are apart: more on a
+    /// sparse step.
+    fn stride_factor(&self) -> usize {
+        if self.sparse_step {
+            SPARSE_STRIDE_FACTOR
+        } else {
+            1
+        }
     }
 
     /// RMS image motion of the vertices under a parameter step, in this level's pixels
@@ -512,11 +518,7 @@ impl DenseEstimator {
         self.projection.image_points_into(&mut self.points);
         // Rasterise only the sample grid (pixels 1 + k·stride): barycentric weights and
         // depth are affine, so they are the same as at full size, for 1/stride² the work.
-        let stride = if self.sparse_step {
-            SPARSE_STRIDE_FACTOR * lv.stride
-        } else {
-            lv.stride
-        };
+        let stride = self.stride_factor() * lv.stride;
         // Only the cells of the face's bounding box: the rasteriser clears and the loop
         // below visits the face's area, not the frame's (17 % of a QCIF encode).
         let [cells_x, cells_y] =
