@@ -22,7 +22,8 @@ use crate::frame::{ChromaSiting, Frame, Plane};
 use crate::model::Model;
 use glam::DVec2;
 
-/// Colour of an open mouth's interior when the reference has none to copy (Y, U, V).
+/// Colour of an open mouth's interior when the reference has none to copy (Y, U, V),
+/// until [`Renderer::set_mouth_interior`] sets another.
 pub const MOUTH_INTERIOR_YUV: [u8; 3] = [40, 124, 140];
 
 /// Depth bias of the mouth interior behind the slit (fraction of the depth).
@@ -73,6 +74,8 @@ pub struct Renderer {
     sharp: bool,
     /// Only the luma inside this rectangle (x0, y0, x1, y1, inclusive) is wanted.
     luma_region: Option<[f32; 4]>,
+    /// The flat colour of an open mouth the reference cannot texture (Y, U, V).
+    mouth_interior: [u8; 3],
     depth_luma: Vec<f32>,
     depth_chroma: Vec<f32>,
 }
@@ -98,6 +101,7 @@ impl Renderer {
             skirt: true,
             sharp: false,
             luma_region: None,
+            mouth_interior: MOUTH_INTERIOR_YUV,
             depth_luma: vec![f32::INFINITY; width * height],
             depth_chroma: vec![f32::INFINITY; cw * ch],
         }
@@ -130,6 +134,55 @@ impl Renderer {
     /// whole frames again.
     pub fn set_luma_region(&mut self, region: Option<[usize; 4]>) {
         self.luma_region = region.map(|r| r.map(|v| v as f32));
+    }
+
+    /// The colour (Y, U, V) of an open mouth's interior where the reference has no open
+    /// mouth to texture it from (the stream's MouthInterior packets).
+    pub fn set_mouth_interior(&mut self, colour: [u8; 3]) {
+        self.mouth_interior = colour;
+    }
+
+    pub fn mouth_interior(&self) -> [u8; 3] {
+        self.mouth_interior
+    }
+
+    /// The luma pixels (indices y·width + x) that [`Renderer::render`] would fill with
+    /// the flat mouth-interior colour for these vertices, before the depth test (the
+    /// lips may cover a few of them); empty when the mouth is shut or the reference's
+    /// own open mouth textures it.
+    pub fn mouth_interior_pixels(
+        &self,
+        source: &[DVec2],
+        target: &[ImagePoint],
+        pixels: &mut Vec<usize>,
+    ) {
+        pixels.clear();
+        let Some(vertices) = self.mouth_vertices(source, target) else {
+            return;
+        };
+        let Some((fan, false)) = self.mouth_fan(&vertices) else {
+            return;
+        };
+        let (w, h) = (self.width, self.height);
+        for tri in &fan {
+            let corners = tri.map(|v| (v.x, v.y));
+            scan_spans(corners, w, h, |span| {
+                let start = span.y * w;
+                pixels.extend(start + span.first..=start + span.last);
+            });
+        }
+        pixels.sort_unstable();
+        pixels.dedup();
+    }
+
+    /// Every vertex as [`Renderer::render`] draws it, or None when the mouth's ring is
+    /// not among them.
+    fn mouth_vertices(&self, source: &[DVec2], target: &[ImagePoint]) -> Option<Vec<Vertex>> {
+        let needed = self.mouth.iter().map(|&i| i as usize + 1).max()?;
+        if source.len() < needed || target.len() < needed {
+            return None;
+        }
+        Some(drawn_vertices(source, target))
     }
 
     /// Renders the face at `target` (projected vertices in this frame), textured from
@@ -184,17 +237,7 @@ impl Renderer {
         self.depth_luma.fill(f32::INFINITY);
         self.depth_chroma.fill(f32::INFINITY);
 
-        let vertices: Vec<Vertex> = source
-            .iter()
-            .zip(target)
-            .map(|(s, t)| Vertex {
-                x: t.position.x as f32,
-                y: t.position.y as f32,
-                z: t.depth as f32,
-                sx: s.x as f32,
-                sy: s.y as f32,
-            })
-            .collect();
+        let vertices = drawn_vertices(source, target);
         let mouth = self.mouth_fan(&vertices);
         let skirt = if self.skirt {
             self.skirt_triangles(&vertices)
@@ -260,7 +303,7 @@ impl Renderer {
             draw(tri, luma_fill, chroma_fill, None);
         }
         if let Some((fan, textured)) = mouth {
-            let [my, mu, mv] = MOUTH_INTERIOR_YUV;
+            let [my, mu, mv] = self.mouth_interior;
             let (lf, cf) = if textured {
                 (luma_fill, chroma_fill)
             } else {
@@ -358,6 +401,21 @@ impl Renderer {
             .collect();
         Some((fan, textured))
     }
+}
+
+/// The vertices to draw: where each is in the frame (`target`) and in the texture.
+fn drawn_vertices(source: &[DVec2], target: &[ImagePoint]) -> Vec<Vertex> {
+    source
+        .iter()
+        .zip(target)
+        .map(|(s, t)| Vertex {
+            x: t.position.x as f32,
+            y: t.position.y as f32,
+            z: t.depth as f32,
+            sx: s.x as f32,
+            sy: s.y as f32,
+        })
+        .collect()
 }
 
 /// One row of a triangle's pixels: `y`, the columns `first..=last`, and the

@@ -269,6 +269,8 @@ pub struct DecodeSummary {
     pub reference_switches: u64,
     /// Refinements of a whole texture applied (codec 4, SPEC §4.2.2).
     pub refinements: u64,
+    /// Mouth-interior colours applied (MouthInterior packets, SPEC §4.9).
+    pub mouth_interiors: u64,
     /// Times the decoder went out of step (a patch or a texture it could not take as the
     /// encoder did: it drew from reference 0 until the encoder restarted, SPEC §4.8).
     pub out_of_step: u64,
@@ -343,6 +345,9 @@ pub struct Decoder {
     /// lost), in stream order; and whether the frames out now show a lost face.
     tracking: VecDeque<(u64, bool)>,
     face_lost: bool,
+    /// MouthInterior packets (SPEC §4.9) not yet reached by the frames drawn: (first
+    /// frame, colour), in stream order.
+    mouth_interiors: VecDeque<(u64, [u8; 3])>,
     pending: VecDeque<Output>,
     fill: Option<Fill>,
     /// A frame event waiting for its fill to be output first.
@@ -396,6 +401,7 @@ impl Decoder {
             reference0_stale: false,
             tracking: VecDeque::new(),
             face_lost: false,
+            mouth_interiors: VecDeque::new(),
             pending: VecDeque::new(),
             fill: None,
             after_fill: None,
@@ -648,6 +654,18 @@ impl Decoder {
             StreamEvent::Tracking { frame_index, lost } => {
                 self.tracking.push_back((frame_index, lost))
             }
+            StreamEvent::MouthInterior {
+                frame_index,
+                colour,
+            } => {
+                if self.mouth_interiors.len() >= MAX_WAITING {
+                    self.mouth_interiors.pop_front();
+                    self.notice(Notice::Damaged(
+                        "too many mouth colours ahead of the frames: the oldest dropped".into(),
+                    ));
+                }
+                self.mouth_interiors.push_back((frame_index, colour));
+            }
             StreamEvent::Other(_) => {}
         }
         Ok(())
@@ -676,6 +694,10 @@ impl Decoder {
         if self.header.as_ref().is_some_and(|old| *old != h) {
             self.texture_at.clear();
             self.reference_uses.clear();
+            self.mouth_interiors.clear();
+            if let Some(s) = &mut self.synth {
+                s.set_mouth_interior(candide::MOUTH_INTERIOR_YUV);
+            }
             self.refinable = None;
             self.out_of_step = false;
             self.reference0_stale = false;
@@ -813,6 +835,16 @@ impl Decoder {
                     Ok(false) => self.skip_patch(at),
                     Err(e) => self.notice(Notice::Damaged(e.to_string())),
                 }
+            }
+        }
+        while let Some(&(at, colour)) = self.mouth_interiors.front() {
+            if at > index {
+                break;
+            }
+            self.mouth_interiors.pop_front();
+            if let Some(s) = &mut self.synth {
+                s.set_mouth_interior(colour);
+                self.summary.mouth_interiors += 1;
             }
         }
         // Textures waiting for their frame, in stream order: the ones of frames that

@@ -37,6 +37,7 @@ pub mod calibration;
 mod config;
 mod encoder;
 mod error;
+mod mouth;
 mod packet;
 pub mod quantiser;
 mod stats;

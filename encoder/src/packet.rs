@@ -15,6 +15,8 @@ pub enum PacketKind {
     Tracking,
     /// Which reference the frames are drawn from (version 1.2).
     UseReference,
+    /// The colour of an open mouth's interior (version 1.4).
+    MouthInterior,
 }
 
 impl PacketKind {
@@ -28,6 +30,7 @@ impl PacketKind {
             Packet::End { .. } => PacketKind::End,
             Packet::Tracking { .. } => PacketKind::Tracking,
             Packet::UseReference { .. } => PacketKind::UseReference,
+            Packet::MouthInterior { .. } => PacketKind::MouthInterior,
             _ => return None,
         })
     }
@@ -42,6 +45,7 @@ impl PacketKind {
                 | PacketKind::ReferenceTexture
                 | PacketKind::Recalibration
                 | PacketKind::UseReference
+                | PacketKind::MouthInterior
         )
     }
 

@@ -70,6 +70,9 @@ pub struct EncodeStats {
     /// joined or lost its way.
     #[serde(default)]
     pub reference_restarts: u64,
+    /// MouthInterior packets (SPEC §4.9): the colour of an open mouth's interior, sent
+    /// when the frames show it has moved; parameter packets (the 2-s windows).
+    pub mouth_interiors: u64,
     /// Frames where analysis reported tracking loss.
     pub tracking_loss_frames: u64,
     /// Re-fits after a loss (with a Recalibration packet and a texture, or, keeping the

@@ -5,6 +5,7 @@
 use crate::analysis::TrackingEvent;
 use crate::analysis::{estimator, AnalysisSetup, FrameAnalysis, MotionEstimator};
 use crate::config::{texture_budget_bytes, EncoderConfig};
+use crate::mouth::MouthColour;
 use crate::packet::{EncodedPacket, PacketKind};
 use crate::stats::EncodeStats;
 use crate::EncoderError;
@@ -154,6 +155,10 @@ pub fn build_header(
         .filter(|&n| n < u32::MAX);
     Ok(h)
 }
+
+/// After a loss of the face, the mouth's colour is neither measured nor sent for this
+/// long (seconds).
+const MOUTH_SETTLE_SECONDS: f64 = 2.0;
 
 /// Most a head turns between two frames (radians; 17°, 500°/s at 30 fps): a fit that
 /// jumps further has lost the face.
@@ -318,6 +323,12 @@ pub(crate) struct Stream {
     patches: u64,
     /// The new references' pictures (frame, picture), kept with the reconstructed values.
     reference_pictures: Vec<(u64, Frame)>,
+    /// The mouth's interior colour the frames show, and the one in force (SPEC §4.9).
+    mouth: MouthColour,
+    /// This frame's pixels of the decoder's flat mouth fill.
+    mouth_pixels: Vec<usize>,
+    /// The last frame slot analysis lost the face.
+    last_lost_slot: Option<u64>,
     finished: Option<EncodeStats>,
 }
 
@@ -414,6 +425,9 @@ impl Stream {
             patch_retry_at: 0,
             patch_bytes: 0,
             patches: 0,
+            mouth: MouthColour::new(header.fps_f64(), candide::MOUTH_INTERIOR_YUV),
+            mouth_pixels: Vec::new(),
+            last_lost_slot: None,
             reference_pictures: Vec::new(),
             finished: None,
             config,
@@ -619,6 +633,7 @@ impl Stream {
         }
         if analysis.event.is_some() {
             self.lost_frames += 1;
+            self.last_lost_slot = Some(self.frames);
             // The decoder holds the last good face rather than draw a lost fit; a fit
             // that is no face restarts the tracker from it too.
             x.clone_from(&self.last_good);
@@ -642,6 +657,7 @@ impl Stream {
         } else {
             self.last_good.clone_from(&x);
             let steady = self.previous_good;
+            self.update_mouth_colour(frame, &x, out)?;
             self.previous_good = true;
             if steady {
                 if let Some(budget) = self.patch_budget(frame, &x, out)? {
@@ -661,6 +677,43 @@ impl Stream {
         self.frames += 1;
         self.last_parameters.clone_from(&x);
         Ok((analysis, x))
+    }
+
+    /// The mouth's interior (SPEC §4.9): measured on this well-tracked frame where the
+    /// decoder fills the opening flat, and sent from this frame on when it has moved and
+    /// the parameters' 2-s window has room (it is a parameter packet, SPEC §6.1).
+    fn update_mouth_colour(
+        &mut self,
+        frame: &Frame,
+        x: &[f32],
+        out: &mut VecDeque<EncodedPacket>,
+    ) -> Result<(), EncoderError> {
+        // Not while the track settles after a loss (a recalibration, its bits): the
+        // opening may not be the mouth's yet, and the parameters need the window.
+        let slot = self.frames;
+        let settle = (MOUTH_SETTLE_SECONDS * self.header.fps_f64()).round() as u64;
+        if self.last_lost_slot.is_some_and(|lost| slot < lost + settle) {
+            return Ok(());
+        }
+        self.synth
+            .mouth_interior_pixels(x, &mut self.mouth_pixels)?;
+        self.mouth.observe(frame, &self.mouth_pixels);
+        let Some(colour) = self.mouth.due(slot) else {
+            return Ok(());
+        };
+        let packet = Packet::MouthInterior {
+            frame_index: slot,
+            colour,
+        };
+        let bits = packet.to_bytes()?.len() as f64 * 8.0;
+        if bits > self.rate.room_for_extra(&self.params) {
+            return Ok(());
+        }
+        let n = self.emit(packet, out)?;
+        self.rate.record_extra(n * 8);
+        self.synth.set_mouth_interior(colour);
+        self.mouth.sent(slot, colour);
+        Ok(())
     }
 
     /// Why `x` (its AUs clamped) is no plausible face: a pose outside SPEC §5.5's
@@ -1209,6 +1262,7 @@ impl Stream {
             patches: self.patches,
             reference_switches: self.reference_switches,
             reference_restarts: self.restarts,
+            mouth_interiors: self.mouth.updates,
             tracking_loss_frames: self.lost_frames,
             recalibrations: self.recalibrations,
             mesh_shown_frames: self.mesh_shown_frames,

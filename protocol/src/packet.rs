@@ -17,7 +17,7 @@ pub const MAGIC: [u8; 4] = *b"FCDC";
 /// Major version: a decoder refuses any other.
 pub const VERSION_MAJOR: u8 = 1;
 /// Minor version: additions only (new packet types, trailing payload fields).
-pub const VERSION_MINOR: u8 = 3;
+pub const VERSION_MINOR: u8 = 4;
 
 /// Packet type bytes (SPEC.md §3, table 1).
 pub mod kind {
@@ -35,6 +35,8 @@ pub mod kind {
     pub const TRACKING: u8 = 0x49;
     /// Version 1.2: which reference the frames are drawn from, from a frame on.
     pub const USE_REFERENCE: u8 = 0x4A;
+    /// Version 1.4: the colour of an open mouth's interior, from a frame on.
+    pub const MOUTH_INTERIOR: u8 = 0x4B;
     /// Bit 6: the packet carries CRC-16 instead of CRC-32.
     pub const SHORT_CHECK: u8 = 0x40;
     /// Bit 7: reserved, must be 0.
@@ -463,6 +465,13 @@ pub enum Packet {
         /// Coded as a trailing byte only when set.
         restart: bool,
     },
+    /// Version 1.4: from `frame_index` on, the interior of an open mouth that the
+    /// reference cannot texture is drawn in this colour (Y, U, V) instead of the default
+    /// (SPEC.md §4.9).
+    MouthInterior {
+        frame_index: u64,
+        colour: [u8; 3],
+    },
     /// Reserved (0x06): payload kept as is for later texture-update work.
     NewReference(Vec<u8>),
     /// Reserved (0x07): payload kept as is for later texture-update work.
@@ -491,6 +500,7 @@ impl Packet {
             Packet::End { .. } => kind::END,
             Packet::Tracking { .. } => kind::TRACKING,
             Packet::UseReference { .. } => kind::USE_REFERENCE,
+            Packet::MouthInterior { .. } => kind::MOUTH_INTERIOR,
             Packet::NewReference(_) => kind::NEW_REFERENCE,
             Packet::RegionPatch(_) => kind::REGION_PATCH,
             Packet::Unknown { kind, .. } => *kind,
@@ -552,6 +562,15 @@ impl Packet {
                 w.u8(*reference);
                 if *restart {
                     w.u8(1);
+                }
+            }
+            Packet::MouthInterior {
+                frame_index,
+                colour,
+            } => {
+                w.varint(*frame_index);
+                for &c in colour {
+                    w.u8(c);
                 }
             }
             Packet::NewReference(b) | Packet::RegionPatch(b) => w.bytes(b),
@@ -709,6 +728,14 @@ impl Packet {
                     frame_index,
                     reference,
                     restart: flags & 1 != 0,
+                }
+            }
+            kind::MOUTH_INTERIOR => {
+                let frame_index = r.varint_max("frame index", MAX_FRAME_INDEX)?;
+                let colour = [r.u8("Y")?, r.u8("U")?, r.u8("V")?];
+                Packet::MouthInterior {
+                    frame_index,
+                    colour,
                 }
             }
             kind::NEW_REFERENCE => Packet::NewReference(r.rest().to_vec()),

@@ -50,6 +50,9 @@ pub enum StreamEvent {
         reference: u8,
         restart: bool,
     },
+    /// From this frame on, an open mouth's untextured interior is drawn in `colour`
+    /// (Y, U, V; SPEC §4.9).
+    MouthInterior { frame_index: u64, colour: [u8; 3] },
     /// A packet this decoder does not act on (NewReference, RegionPatch, unknown types).
     Other(Packet),
 }
@@ -258,6 +261,13 @@ impl StreamDecoder {
                 frame_index,
                 reference,
                 restart,
+            }),
+            Packet::MouthInterior {
+                frame_index,
+                colour,
+            } => out.push(StreamEvent::MouthInterior {
+                frame_index,
+                colour,
             }),
             other => out.push(StreamEvent::Other(other)),
         }

@@ -509,3 +509,28 @@ fn a_reference_other_than_0_or_1_is_invalid() {
     bytes[4..6].copy_from_slice(&crc.to_le_bytes());
     assert!(decode_packet(&bytes).is_err());
 }
+
+/// A MouthInterior packet (SPEC §4.9, version 1.4): the frame index and the colour, a
+/// short check; a shorter payload is damage, trailing bytes a later minor version's.
+#[test]
+fn a_mouth_interior_is_a_frame_index_and_three_bytes() {
+    let packet = Packet::MouthInterior {
+        frame_index: 300,
+        colour: [97, 112, 163],
+    };
+    let bytes = packet.to_bytes().unwrap();
+    assert_eq!(
+        &bytes[..7],
+        &[kind::MOUTH_INTERIOR, 5, 0xAC, 0x02, 97, 112, 163]
+    );
+    assert_eq!(bytes.len(), 9, "CRC-16: bit 6 of the type");
+    assert_eq!(decode_packet(&bytes).unwrap(), packet);
+    let mut short = vec![kind::MOUTH_INTERIOR, 4, 0xAC, 0x02, 97, 112];
+    let crc = facecodec_protocol::crc16(&short);
+    short.extend(crc.to_le_bytes());
+    assert!(decode_packet(&short).is_err());
+    let mut longer = vec![kind::MOUTH_INTERIOR, 6, 0xAC, 0x02, 97, 112, 163, 9];
+    let crc = facecodec_protocol::crc16(&longer);
+    longer.extend(crc.to_le_bytes());
+    assert_eq!(decode_packet(&longer).unwrap(), packet);
+}

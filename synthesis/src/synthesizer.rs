@@ -305,6 +305,41 @@ impl Synthesizer {
         picture
     }
 
+    /// The colour (Y, U, V) of an open mouth's interior that the reference cannot
+    /// texture, from now on (SPEC §4.9).
+    pub fn set_mouth_interior(&mut self, colour: [u8; 3]) {
+        self.renderer.set_mouth_interior(colour);
+    }
+
+    pub fn mouth_interior(&self) -> [u8; 3] {
+        self.renderer.mouth_interior()
+    }
+
+    /// The luma pixels (y·width + x) that [`Self::render`] fills with the flat
+    /// mouth-interior colour for this parameter vector (before the depth test: the lips
+    /// may cover a few); none without a texture.
+    pub fn mouth_interior_pixels(
+        &mut self,
+        values: &[f32],
+        pixels: &mut Vec<usize>,
+    ) -> Result<(), SynthesisError> {
+        pixels.clear();
+        if self.texture.is_none() {
+            return Ok(());
+        }
+        let state = self.drawn_state(values);
+        let face = ShapedFace::new(&self.model, &state.shape)?;
+        face.project(
+            &self.camera,
+            &state.pose,
+            &state.animation,
+            &mut self.target,
+        )?;
+        self.renderer
+            .mouth_interior_pixels(&self.source, &self.target, pixels);
+        Ok(())
+    }
+
     /// The picture of a state (and, with `mask`, which pixels the face covers).
     /// Without a texture, a flat grey one at the base state stands in.
     pub fn render_state(

@@ -16,6 +16,7 @@ fn texture_codec_of(packet: &[u8]) -> Option<u8> {
 const HEADER: u8 = 0x01;
 const TEXTURE: u8 = 0x02;
 const RECALIBRATION: u8 = 0x03;
+const MOUTH_INTERIOR: u8 = facecodec_protocol::kind::MOUTH_INTERIOR;
 const REFRESH: u8 = 0x44;
 
 /// How a packet travels on the current connection.
@@ -104,7 +105,10 @@ impl CallState {
         match kind {
             HEADER => self.replay.clear(),
             TEXTURE if refinement => {}
-            TEXTURE | RECALIBRATION => self.replay.retain(|p| p.first() != Some(&kind)),
+            // The last mouth colour is in force for a newcomer too (SPEC §4.9).
+            TEXTURE | RECALIBRATION | MOUTH_INTERIOR => {
+                self.replay.retain(|p| p.first() != Some(&kind))
+            }
             _ => return,
         }
         self.replay.push(packet.to_vec());

@@ -421,6 +421,7 @@ fn decode(
         patches: summary.patches,
         reference_switches: summary.reference_switches,
         refinements: summary.refinements,
+        mouth_interiors: summary.mouth_interiors,
         out_of_step: summary.out_of_step,
         face_lost_frames: summary.face_lost_frames,
         decode_fps: frames as f64 / start.elapsed().as_secs_f64().max(1e-9),

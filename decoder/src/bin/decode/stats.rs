@@ -28,6 +28,8 @@ pub struct DecodeStats {
     pub reference_switches: u64,
     /// Refinements of a whole texture's face added (codec 4, SPEC §4.2.2).
     pub refinements: u64,
+    /// Mouth-interior colours applied (MouthInterior packets, SPEC §4.9).
+    pub mouth_interiors: u64,
     /// Times the decoder went out of step (a patch whose frame was concealed or never
     /// shown): it drew from the last whole texture until the encoder restarted (SPEC §4.8).
     pub out_of_step: u64,

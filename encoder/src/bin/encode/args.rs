@@ -62,7 +62,8 @@ receiver that starts late (or restarts) picks the call up at the next Refresh.
 --stats writes JSON (one object, newline-terminated): frames, header_bytes,
 texture_bytes (the start-up texture), parameter_bits, parameter_bitrate_bps,
 total_bytes, total_bitrate_bps (all bytes over the duration), after_texture_bitrate_bps,
-the rate controller's figures (coded/skipped frames, mean q, largest 2-s window) and
+the rate controller's figures (coded/skipped frames, mean q, largest 2-s window),
+texture patches, mouth_interiors (the open mouth's colours sent, SPEC §4.9) and
 tracking; live runs add live: frames dropped, latency from capture to packet out
 (mean, 95th percentile, max), CPU and wall time, resident memory.
 

@@ -24,6 +24,9 @@ pub fn summary(s: &EncodeStats) -> String {
             s.patches, s.patch_bytes, s.reference_switches
         );
     }
+    if s.mouth_interiors > 0 {
+        line += &format!("; {} mouth colours", s.mouth_interiors);
+    }
     if s.tracking_loss_frames > 0 {
         line += &format!(
             "; tracking lost on {} frames, {} recalibrations",
