@@ -89,9 +89,14 @@ fn the_named_colour_fills_the_open_mouth_from_its_frame_on() {
                 changed += 1;
             }
         }
-        for (pa, pb) in a.u.data.iter().zip(&b.u.data) {
-            if pa != pb {
-                assert_eq!((*pa, *pb), (candide::MOUTH_INTERIOR_YUV[1], COLOUR[1]));
+        for (k, (pa, pb)) in [(&a.u, &b.u), (&a.v, &b.v)].into_iter().enumerate() {
+            for (&qa, &qb) in pa.data.iter().zip(&pb.data) {
+                if qa != qb {
+                    assert_eq!(
+                        (qa, qb),
+                        (candide::MOUTH_INTERIOR_YUV[1 + k], COLOUR[1 + k])
+                    );
+                }
             }
         }
     }
@@ -123,6 +128,60 @@ fn a_decoder_that_does_not_know_the_colour_draws_the_default() {
     let old = decode_bytes(&open_mouth_stream(&encoded, Some(unknown)), 4096);
     assert!(old.fatal.is_none(), "{:?}", old.fatal);
     assert!(old.frames == plain.frames);
+    // What this decoder draws from the same packet, known.
+    let new = decode_bytes(
+        &open_mouth_stream(
+            &encoded,
+            Some(Packet::MouthInterior {
+                frame_index: 3,
+                colour: COLOUR,
+            }),
+        ),
+        4096,
+    );
+    assert!(new.frames != plain.frames, "the colour changed nothing");
+}
+
+/// A Header of another stream starts over: the colour of the stream before is not
+/// this one's.
+#[test]
+fn another_streams_header_brings_back_the_default() {
+    let encoded = encode_clip(1000.0);
+    let plain = decode_bytes(&open_mouth_stream(&encoded, None), 4096);
+    let mut bytes = open_mouth_stream(
+        &encoded,
+        Some(Packet::MouthInterior {
+            frame_index: 0,
+            colour: COLOUR,
+        }),
+    );
+    // Then the plain stream again under a header that differs in its frame count only:
+    // a new session with the same geometry.
+    let signature = facecodec_protocol::signature().len();
+    let second = open_mouth_stream(&encoded, None).split_off(signature);
+    let (mut h, header_len) = encoded
+        .packets
+        .iter()
+        .find_map(|p| match &p.packet {
+            Packet::Header(h) => Some(((**h).clone(), p.data.len())),
+            _ => None,
+        })
+        .expect("a header");
+    h.frame_count = None;
+    bytes.extend(Packet::Header(Box::new(h)).to_bytes().unwrap());
+    bytes.extend(&second[header_len..]);
+    let d = decode_bytes(&bytes, 4096);
+    assert!(d.fatal.is_none(), "{:?}", d.fatal);
+    let frames = FRAMES as usize;
+    assert_eq!(d.frames.len(), 2 * frames);
+    assert!(
+        d.frames[..frames] != plain.frames[..],
+        "the first session's colour"
+    );
+    assert!(
+        d.frames[frames..] == plain.frames[..],
+        "the second session draws the default"
+    );
 }
 
 /// akiyo (../shared): her mouth parts on lips and teeth far brighter than the default
@@ -163,6 +222,22 @@ fn akiyo_gets_her_mouth_colour_and_the_closed_loop_holds() {
         assert!(stats.mouth_interiors >= 1, "{stats:?}");
         assert_eq!(stats.window_violations, 0);
         assert_eq!(stats.window_10s_violations, 0);
+        // The colour's packets are parameter packets (SPEC §6.1): every 2-s window of
+        // them, by the slot each was emitted at, within the parameters' cap.
+        let window = (2.0 * format.fps_f64()).round() as usize;
+        let mut bits = vec![0u64; frames.len() + 1];
+        for p in packets.iter().filter(|p| p.kind.is_parameter_stream()) {
+            bits[(p.frame as usize).min(frames.len())] += p.data.len() as u64 * 8;
+        }
+        let largest = (0..bits.len())
+            .map(|s| bits[s..(s + window).min(bits.len())].iter().sum::<u64>())
+            .max()
+            .unwrap_or(0);
+        assert!(
+            largest as f64 <= stats.window_limit_bits,
+            "2-s window {largest} bits, cap {}",
+            stats.window_limit_bits
+        );
         let stream = |keep_mouth: bool| {
             let mut bytes = facecodec_protocol::signature().to_vec();
             for p in &packets {

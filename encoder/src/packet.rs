@@ -58,6 +58,7 @@ impl PacketKind {
                 | PacketKind::End
                 | PacketKind::Recalibration
                 | PacketKind::Tracking
+                | PacketKind::MouthInterior
         )
     }
 }

@@ -72,6 +72,7 @@ pub struct EncodeStats {
     pub reference_restarts: u64,
     /// MouthInterior packets (SPEC §4.9): the colour of an open mouth's interior, sent
     /// when the frames show it has moved; parameter packets (the 2-s windows).
+    #[serde(default)]
     pub mouth_interiors: u64,
     /// Frames where analysis reported tracking loss.
     pub tracking_loss_frames: u64,

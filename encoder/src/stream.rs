@@ -657,13 +657,14 @@ impl Stream {
         } else {
             self.last_good.clone_from(&x);
             let steady = self.previous_good;
-            self.update_mouth_colour(frame, &x, out)?;
+            self.observe_mouth(frame, &x)?;
             self.previous_good = true;
             if steady {
                 if let Some(budget) = self.patch_budget(frame, &x, out)? {
                     if let Some(decoded) = self.push_with_patch(frame, &x, budget, out)? {
                         self.last_good = decoded;
                         self.send_tracking_signals(out)?;
+                        self.send_mouth_colour(out)?;
                         self.frames += 1;
                         self.last_parameters.clone_from(&x);
                         return Ok((analysis, x));
@@ -674,35 +675,45 @@ impl Stream {
         self.rate.encode(&mut self.params, &x)?;
         self.drain(out)?;
         self.send_tracking_signals(out)?;
+        self.send_mouth_colour(out)?;
         self.frames += 1;
         self.last_parameters.clone_from(&x);
         Ok((analysis, x))
     }
 
     /// The mouth's interior (SPEC §4.9): measured on this well-tracked frame where the
-    /// decoder fills the opening flat, and sent from this frame on when it has moved and
-    /// the parameters' 2-s window has room (it is a parameter packet, SPEC §6.1).
-    fn update_mouth_colour(
-        &mut self,
-        frame: &Frame,
-        x: &[f32],
-        out: &mut VecDeque<EncodedPacket>,
-    ) -> Result<(), EncoderError> {
-        // Not while the track settles after a loss (a recalibration, its bits): the
-        // opening may not be the mouth's yet, and the parameters need the window.
-        let slot = self.frames;
-        let settle = (MOUTH_SETTLE_SECONDS * self.header.fps_f64()).round() as u64;
-        if self.last_lost_slot.is_some_and(|lost| slot < lost + settle) {
+    /// decoder fills the opening flat, except while the track settles after a loss (a
+    /// recalibration, its bits): the opening may not be the mouth's yet.
+    fn observe_mouth(&mut self, frame: &Frame, x: &[f32]) -> Result<(), EncoderError> {
+        if self.mouth_settling() {
             return Ok(());
         }
         self.synth
             .mouth_interior_pixels(x, &mut self.mouth_pixels)?;
         self.mouth.observe(frame, &self.mouth_pixels);
-        let Some(colour) = self.mouth.due(slot) else {
+        Ok(())
+    }
+
+    /// Within [`MOUTH_SETTLE_SECONDS`] of the last loss of the face.
+    fn mouth_settling(&self) -> bool {
+        let settle = (MOUTH_SETTLE_SECONDS * self.header.fps_f64()).round() as u64;
+        self.last_lost_slot
+            .is_some_and(|lost| self.frames < lost + settle)
+    }
+
+    /// Once this frame is coded: the colour, if it has moved, from the next frame on (so
+    /// that every picture of a frame is drawn in one colour at both ends), when this
+    /// slot's 2-s window of parameter packets has room (SPEC §6.1).
+    fn send_mouth_colour(&mut self, out: &mut VecDeque<EncodedPacket>) -> Result<(), EncoderError> {
+        if self.mouth_settling() {
+            return Ok(());
+        }
+        let from = self.frames + 1;
+        let Some(colour) = self.mouth.due(from) else {
             return Ok(());
         };
         let packet = Packet::MouthInterior {
-            frame_index: slot,
+            frame_index: from,
             colour,
         };
         let bits = packet.to_bytes()?.len() as f64 * 8.0;
@@ -712,7 +723,7 @@ impl Stream {
         let n = self.emit(packet, out)?;
         self.rate.record_extra(n * 8);
         self.synth.set_mouth_interior(colour);
-        self.mouth.sent(slot, colour);
+        self.mouth.sent(from, colour);
         Ok(())
     }
 

@@ -328,6 +328,14 @@ impl Synthesizer {
             return Ok(());
         }
         let state = self.drawn_state(values);
+        self.project_target(&state)?;
+        self.renderer
+            .mouth_interior_pixels(&self.source, &self.target, pixels);
+        Ok(())
+    }
+
+    /// `target` becomes the state's projected vertices.
+    fn project_target(&mut self, state: &FaceState) -> Result<(), SynthesisError> {
         let face = ShapedFace::new(&self.model, &state.shape)?;
         face.project(
             &self.camera,
@@ -335,8 +343,6 @@ impl Synthesizer {
             &state.animation,
             &mut self.target,
         )?;
-        self.renderer
-            .mouth_interior_pixels(&self.source, &self.target, pixels);
         Ok(())
     }
 
@@ -355,13 +361,7 @@ impl Synthesizer {
             self.grey
                 .get_or_insert_with(|| Frame::filled(w, h, 128, 128, 128));
         }
-        let face = ShapedFace::new(&self.model, &state.shape)?;
-        face.project(
-            &self.camera,
-            &state.pose,
-            &state.animation,
-            &mut self.target,
-        )?;
+        self.project_target(state)?;
         let mut frame = Frame::filled(self.width, self.height, 0, 0, 0);
         if let Some(texture) = self.texture.as_ref().or(self.grey.as_ref()) {
             self.renderer

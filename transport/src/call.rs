@@ -312,6 +312,9 @@ mod tests {
         c.offline(&packet(0x45, 0), false, s(2));
         c.offline(&packet(RECALIBRATION, 1), true, s(3));
         c.offline(&packet(RECALIBRATION, 2), true, s(4));
+        // The last mouth colour (SPEC §4.9) is the one in force.
+        c.offline(&packet(MOUTH_INTERIOR, 1), true, s(4));
+        c.offline(&packet(MOUTH_INTERIOR, 2), true, s(4));
         // A texture's refinement (codec 4) belongs to it: it goes with it, and a new
         // texture drops both.
         let refinement_of = |texture: u8| {
@@ -346,6 +349,7 @@ mod tests {
             vec![
                 packet(HEADER, 0),
                 packet(RECALIBRATION, 2),
+                packet(MOUTH_INTERIOR, 2),
                 packet(TEXTURE, 2),
                 refinement
             ]
