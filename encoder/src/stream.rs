@@ -329,6 +329,8 @@ pub(crate) struct Stream {
     mouth_pixels: Vec<usize>,
     /// The last frame slot analysis lost the face.
     last_lost_slot: Option<u64>,
+    /// A Refresh was asked for: the colour in force goes again with it.
+    mouth_resend: bool,
     finished: Option<EncodeStats>,
 }
 
@@ -428,6 +430,7 @@ impl Stream {
             mouth: MouthColour::new(header.fps_f64(), candide::MOUTH_INTERIOR_YUV),
             mouth_pixels: Vec::new(),
             last_lost_slot: None,
+            mouth_resend: false,
             reference_pictures: Vec::new(),
             finished: None,
             config,
@@ -450,6 +453,8 @@ impl Stream {
     /// Else (a loss) only if a patch was made lately, which the receiver may have lost.
     pub(crate) fn request_refresh(&mut self, always_restart: bool) {
         self.rate.request_refresh();
+        // A receiver that lost its way may have lost the colour's packet too.
+        self.mouth_resend = true;
         let lately = (crate::LOSS_REPORT_SECONDS * self.config.format.fps_f64()).ceil() as u64;
         let recent_patch = self
             .last_patch_slot
@@ -709,7 +714,9 @@ impl Stream {
             return Ok(());
         }
         let from = self.frames + 1;
-        let Some(colour) = self.mouth.due(from) else {
+        let resend = (self.mouth_resend && self.mouth.in_force() != candide::MOUTH_INTERIOR_YUV)
+            .then(|| self.mouth.in_force());
+        let Some(colour) = self.mouth.due(from).or(resend) else {
             return Ok(());
         };
         let packet = Packet::MouthInterior {
@@ -724,6 +731,7 @@ impl Stream {
         self.rate.record_extra(n * 8);
         self.synth.set_mouth_interior(colour);
         self.mouth.sent(from, colour);
+        self.mouth_resend = false;
         Ok(())
     }
 
