@@ -208,11 +208,7 @@ fn akiyo_gets_her_mouth_colour_and_the_closed_loop_holds() {
         let mut encoder = Encoder::new(Model::candide3(), config).unwrap();
         encoder.keep_reconstructed(true);
         let (mut packets, mut pictures) = (Vec::new(), Vec::new());
-        for (n, f) in frames.iter().enumerate() {
-            // A receiver's loss report: the Refresh it brings carries the colour again.
-            if n == 100 {
-                encoder.request_refresh_after_loss();
-            }
+        for f in &frames {
             encoder.send_frame(f.clone()).unwrap();
             while let Some(p) = encoder.receive_packet() {
                 packets.push(p);
@@ -224,22 +220,6 @@ fn akiyo_gets_her_mouth_colour_and_the_closed_loop_holds() {
             packets.push(p);
         }
         assert!(stats.mouth_interiors >= 1, "{stats:?}");
-        let colours: Vec<(u64, [u8; 3])> = packets
-            .iter()
-            .filter_map(|p| match p.packet {
-                Packet::MouthInterior {
-                    frame_index,
-                    colour,
-                } => Some((frame_index, colour)),
-                _ => None,
-            })
-            .collect();
-        let before = colours.iter().rev().find(|(at, _)| *at <= 100);
-        let again = colours.iter().find(|(at, _)| (101..=110).contains(at));
-        assert!(
-            before.is_some() && again.is_some(),
-            "the colour again after the Refresh: {colours:?}"
-        );
         assert_eq!(stats.window_violations, 0);
         assert_eq!(stats.window_10s_violations, 0);
         // The colour's packets are parameter packets (SPEC §6.1): every 2-s window of

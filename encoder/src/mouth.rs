@@ -95,11 +95,6 @@ impl MouthColour {
         moved.then(|| mean.map(|m| m.round().clamp(0.0, 255.0) as u8))
     }
 
-    /// The colour both ends draw now.
-    pub(crate) fn in_force(&self) -> [u8; 3] {
-        self.in_force
-    }
-
     /// `colour` was sent at `slot`: both ends draw it from there on.
     pub(crate) fn sent(&mut self, slot: u64, colour: [u8; 3]) {
         self.in_force = colour;

@@ -36,9 +36,8 @@ impl PacketKind {
     }
 
     /// Packets the decoder cannot do without (the stream's geometry and texture): they
-    /// travel on a reliable channel. The others (Refresh, Parameters, End, Tracking,
-    /// MouthInterior) may be lost: the decoder conceals the frames they carried and
-    /// resumes at the next Refresh, which the mouth's colour goes with again.
+    /// travel on a reliable channel. The others (Refresh, Parameters, End) may be lost:
+    /// the decoder conceals the frames they carried and resumes at the next Refresh.
     pub fn must_arrive(self) -> bool {
         matches!(
             self,
@@ -46,6 +45,7 @@ impl PacketKind {
                 | PacketKind::ReferenceTexture
                 | PacketKind::Recalibration
                 | PacketKind::UseReference
+                | PacketKind::MouthInterior
         )
     }
 

@@ -329,8 +329,6 @@ pub(crate) struct Stream {
     mouth_pixels: Vec<usize>,
     /// The last frame slot analysis lost the face.
     last_lost_slot: Option<u64>,
-    /// A Refresh was asked for: the colour in force goes again with it.
-    mouth_resend: bool,
     finished: Option<EncodeStats>,
 }
 
@@ -430,7 +428,6 @@ impl Stream {
             mouth: MouthColour::new(header.fps_f64(), candide::MOUTH_INTERIOR_YUV),
             mouth_pixels: Vec::new(),
             last_lost_slot: None,
-            mouth_resend: false,
             reference_pictures: Vec::new(),
             finished: None,
             config,
@@ -453,8 +450,6 @@ impl Stream {
     /// Else (a loss) only if a patch was made lately, which the receiver may have lost.
     pub(crate) fn request_refresh(&mut self, always_restart: bool) {
         self.rate.request_refresh();
-        // A receiver that lost its way may have lost the colour's packet too.
-        self.mouth_resend = true;
         let lately = (crate::LOSS_REPORT_SECONDS * self.config.format.fps_f64()).ceil() as u64;
         let recent_patch = self
             .last_patch_slot
@@ -690,7 +685,7 @@ impl Stream {
     /// decoder fills the opening flat, except while the track settles after a loss (a
     /// recalibration, its bits): the opening may not be the mouth's yet.
     fn observe_mouth(&mut self, frame: &Frame, x: &[f32]) -> Result<(), EncoderError> {
-        if self.mouth_settling() {
+        if !self.config.mouth_colour || self.mouth_settling() {
             return Ok(());
         }
         self.synth
@@ -714,9 +709,7 @@ impl Stream {
             return Ok(());
         }
         let from = self.frames + 1;
-        let resend = (self.mouth_resend && self.mouth.in_force() != candide::MOUTH_INTERIOR_YUV)
-            .then(|| self.mouth.in_force());
-        let Some(colour) = self.mouth.due(from).or(resend) else {
+        let Some(colour) = self.mouth.due(from) else {
             return Ok(());
         };
         let packet = Packet::MouthInterior {
@@ -731,7 +724,6 @@ impl Stream {
         self.rate.record_extra(n * 8);
         self.synth.set_mouth_interior(colour);
         self.mouth.sent(from, colour);
-        self.mouth_resend = false;
         Ok(())
     }
 

@@ -188,11 +188,12 @@ fn fingerprints_are_made_once_and_printed_as_sha256_hex() {
 fn a_call_on_loopback_decodes_exactly_what_the_file_path_decodes() {
     let dir = temp_dir("call", "loopback");
     let k = keys(&dir);
-    // The file path, without texture patches as a call sends none (`--send`'s default).
+    // The file path, without texture patches or the mouth's colour, as a call sends
+    // neither (`--send`'s defaults).
     let file_stream = dir.join("file.fcdc");
     let o = Command::new(ENCODE)
         .args([&clip(), "--calibration", &calibration(), "-q"])
-        .args(["--texture-share", "0", "-o"])
+        .args(["--texture-share", "0", "--mouth-colour", "off", "-o"])
         .arg(&file_stream)
         .output()
         .unwrap();
@@ -752,11 +753,12 @@ fn call_figures_on_shared_sequences() {
     };
     let dir = temp_dir("call", "figures");
     let k = keys(&dir);
-    // The file path's face PSNR, without texture patches as a call sends none.
+    // The file path's face PSNR, without texture patches or the mouth's colour, as a
+    // call sends neither by default.
     let stream = dir.join("file.fcdc");
     assert!(Command::new(ENCODE)
         .arg(&seq)
-        .args(["-q", "--texture-share", "0", "-o"])
+        .args(["-q", "--texture-share", "0", "--mouth-colour", "off", "-o"])
         .arg(&stream)
         .status()
         .unwrap()
@@ -1042,7 +1044,7 @@ fn a_two_way_call_between_two_processes_decodes_both_directions() {
     let file_stream = dir.join("file.fcdc");
     assert!(Command::new(ENCODE)
         .args([&clip(), "--calibration", &calibration(), "-q"])
-        .args(["--texture-share", "0", "-o"])
+        .args(["--texture-share", "0", "--mouth-colour", "off", "-o"])
         .arg(&file_stream)
         .status()
         .unwrap()

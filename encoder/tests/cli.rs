@@ -539,3 +539,43 @@ fn a_calibration_that_cannot_be_written_leaves_a_decodable_stream() {
     assert!(decoded.frames >= 1);
     assert!(decoded.header);
 }
+
+/// `--mouth-colour` takes on or off; anything else is refused before any output.
+#[test]
+fn the_mouth_colour_is_on_or_off() {
+    let clip = fixture("carphone_clip_qcif.y4m");
+    let cal = fixture("carphone_clip_qcif.calibration.json");
+    let d = temp_dir("mouth");
+    let out = d.join("x.fcdc");
+    let o = run(
+        &[
+            clip.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--mouth-colour",
+            "maybe",
+            "-o",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("neither on nor off"), "{e}");
+    assert!(!out.exists());
+    for value in ["on", "off"] {
+        let o = run(
+            &[
+                clip.to_str().unwrap(),
+                "--calibration",
+                cal.to_str().unwrap(),
+                "--mouth-colour",
+                value,
+                "-o",
+                out.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert!(o.status.success(), "{value}: {}", stderr(&o));
+    }
+}

@@ -16,6 +16,7 @@ fn texture_codec_of(packet: &[u8]) -> Option<u8> {
 const HEADER: u8 = 0x01;
 const TEXTURE: u8 = 0x02;
 const RECALIBRATION: u8 = 0x03;
+const MOUTH_INTERIOR: u8 = facecodec_protocol::kind::MOUTH_INTERIOR;
 const REFRESH: u8 = 0x44;
 
 /// How a packet travels on the current connection.
@@ -104,7 +105,10 @@ impl CallState {
         match kind {
             HEADER => self.replay.clear(),
             TEXTURE if refinement => {}
-            TEXTURE | RECALIBRATION => self.replay.retain(|p| p.first() != Some(&kind)),
+            // The last mouth colour is in force for a newcomer too (SPEC §4.9).
+            TEXTURE | RECALIBRATION | MOUTH_INTERIOR => {
+                self.replay.retain(|p| p.first() != Some(&kind))
+            }
             _ => return,
         }
         self.replay.push(packet.to_vec());
@@ -308,6 +312,9 @@ mod tests {
         c.offline(&packet(0x45, 0), false, s(2));
         c.offline(&packet(RECALIBRATION, 1), true, s(3));
         c.offline(&packet(RECALIBRATION, 2), true, s(4));
+        // The last mouth colour (SPEC §4.9) is the one in force.
+        c.offline(&packet(MOUTH_INTERIOR, 1), true, s(4));
+        c.offline(&packet(MOUTH_INTERIOR, 2), true, s(4));
         // A texture's refinement (codec 4) belongs to it: it goes with it, and a new
         // texture drops both.
         let refinement_of = |texture: u8| {
@@ -342,6 +349,7 @@ mod tests {
             vec![
                 packet(HEADER, 0),
                 packet(RECALIBRATION, 2),
+                packet(MOUTH_INTERIOR, 2),
                 packet(TEXTURE, 2),
                 refinement
             ]

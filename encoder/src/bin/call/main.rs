@@ -214,6 +214,8 @@ fn run(args: &Args) -> Result<bool, Failure> {
     // draws from the start-up texture until the restart its loss report brings (SPEC
     // §4.8), and at 20 % loss that cost more than the patches bring (README, Calls).
     config.texture_updates = TextureUpdates::off();
+    // As `encode --send`: see `EncoderConfig::mouth_colour`.
+    config.mouth_colour = false;
     if let Some(p) = &args.calibration {
         config.calibration = Some(
             Calibration::read(p, &model)

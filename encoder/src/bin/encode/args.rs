@@ -70,6 +70,15 @@ tracking; live runs add live: frames dropped, latency from capture to packet out
 Exit status: 0 done, 1 the input or an output failed (one line says why), 2 bad
 options.";
 
+/// Parses `on` or `off`.
+fn on_off(text: &str) -> Result<bool, String> {
+    match text.trim() {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        other => Err(format!("{other:?} is neither on nor off")),
+    }
+}
+
 /// Parses `--bitrate`: a number of bit/s the rate control can hold.
 fn bitrate(text: &str) -> Result<f64, String> {
     let v: f64 = text
@@ -130,6 +139,12 @@ pub struct Args {
     /// patches are worth 2.3 dB, at 20 % loss they cost 1.9 dB (README, Calls).
     #[arg(long, value_name = "S")]
     pub texture_share: Option<f64>,
+    /// Sends the colour of an open mouth's interior as the frames show it (SPEC §4.9,
+    /// a few 8-10-byte packets; without it an open mouth is drawn dark): on or off.
+    /// Default on for a file or pipe, off with --send: a call at 20 % loss keeps none of
+    /// the 0.57 dB it gives a loss-free one (README, Calls).
+    #[arg(long, value_name = "on|off", value_parser = on_off)]
+    pub mouth_colour: Option<bool>,
     /// Captures this V4L2 camera (e.g. /dev/video0) instead of reading a file.
     #[arg(long, value_name = "PATH", conflicts_with = "input")]
     pub device: Option<String>,

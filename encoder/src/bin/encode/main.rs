@@ -232,6 +232,7 @@ fn run(args: &Args) -> Result<(), Failure> {
     } else {
         TextureUpdates::default().share
     });
+    config.mouth_colour = args.mouth_colour.unwrap_or(args.send.is_none());
     config.frame_count = capture.opened.frame_count;
     config.frame_reports = args.common.parameters.is_some() || args.overlay.is_some() || args.view;
     config.packet_interval_s = if args.low_delay {
