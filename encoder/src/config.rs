@@ -70,10 +70,11 @@ pub struct EncoderConfig {
     /// rate they get and how large they are.
     pub texture_updates: TextureUpdates,
     /// Send the colour of an open mouth's interior (SPEC §4.9) when the frames show it.
-    /// On for files and pipes. Calls (`encode --send`, `call`) default to off: it lifts
-    /// a loss-free call by 0.57 dB and one at 20 % loss by about nothing (its concealed
-    /// frames are off the face), so that the loss costs up to 2.2 dB against loss-free
-    /// instead of 1.2-1.3 (README, Calls), although the lossy call itself is no worse.
+    /// On for files and pipes; off with `encode --send` unless asked, and always off in
+    /// `call`: it lifts a loss-free call by 0.57 dB and one at 20 % loss by about
+    /// nothing (its concealed frames are off the face), so that the loss costs up to
+    /// 2.2 dB against loss-free instead of 1.2-1.3 (README, Calls), although the lossy
+    /// call itself is no worse.
     pub mouth_colour: bool,
 }
 

@@ -140,7 +140,8 @@ pub struct Args {
     #[arg(long, value_name = "S")]
     pub texture_share: Option<f64>,
     /// Sends the colour of an open mouth's interior as the frames show it (SPEC §4.9,
-    /// a few 8-10-byte packets; without it an open mouth is drawn dark): on or off.
+    /// a few 8-10-byte packets; without it an open mouth the start-up texture cannot
+    /// show is drawn dark): on or off.
     /// Default on for a file or pipe, off with --send: a call at 20 % loss keeps none of
     /// the 0.57 dB it gives a loss-free one (README, Calls).
     #[arg(long, value_name = "on|off", value_parser = on_off)]
