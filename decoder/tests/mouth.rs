@@ -273,4 +273,21 @@ fn akiyo_gets_her_mouth_colour_and_the_closed_loop_holds() {
         face[0], face[1]
     );
     assert!(face[0] > face[1] + 0.5, "{face:?}");
+    // Off (what calls do by default): no colour is sent.
+    let mut config = EncoderConfig::new(format);
+    config.mouth_colour = false;
+    config.frame_count = Some(frames.len() as u64);
+    let mut encoder = Encoder::new(Model::candide3(), config).unwrap();
+    let mut sent = 0;
+    for f in &frames {
+        encoder.send_frame(f.clone()).unwrap();
+        while let Some(p) = encoder.receive_packet() {
+            sent += usize::from(matches!(p.packet, Packet::MouthInterior { .. }));
+        }
+    }
+    let stats = encoder.flush().unwrap();
+    while let Some(p) = encoder.receive_packet() {
+        sent += usize::from(matches!(p.packet, Packet::MouthInterior { .. }));
+    }
+    assert_eq!((sent, stats.mouth_interiors), (0, 0));
 }
