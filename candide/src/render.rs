@@ -142,10 +142,6 @@ impl Renderer {
         self.mouth_interior = colour;
     }
 
-    pub fn mouth_interior(&self) -> [u8; 3] {
-        self.mouth_interior
-    }
-
     /// The luma pixels (indices y·width + x) that [`Renderer::render`] would fill with
     /// the flat mouth-interior colour for these vertices, before the depth test (the
     /// lips may cover a few of them); empty when the mouth is shut or the reference's

@@ -311,10 +311,6 @@ impl Synthesizer {
         self.renderer.set_mouth_interior(colour);
     }
 
-    pub fn mouth_interior(&self) -> [u8; 3] {
-        self.renderer.mouth_interior()
-    }
-
     /// The luma pixels (y·width + x) that [`Self::render`] fills with the flat
     /// mouth-interior colour for this parameter vector (before the depth test: the lips
     /// may cover a few); none without a texture.
