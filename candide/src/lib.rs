@@ -9,6 +9,7 @@
 
 mod camera;
 mod error;
+mod eyes;
 mod face;
 pub mod fit;
 pub mod frame;
@@ -23,6 +24,7 @@ mod wfm;
 
 pub use camera::{Camera, ImagePoint};
 pub use error::{CandideError, Result};
+pub use eyes::{ClosingLids, EYEBALL_DEPTH_BIAS};
 pub use face::{FaceState, ShapedFace, VertexJacobian};
 pub use frame::{ChromaSiting, Frame, Plane};
 pub use model::{Model, Unit, CANDIDE3_WFM};

@@ -17,6 +17,7 @@
 
 use crate::camera::ImagePoint;
 use crate::error::{CandideError, Result};
+use crate::eyes::{ClosingLids, EYEBALL_DEPTH_BIAS};
 use crate::frame::truncate_coordinate;
 use crate::frame::{ChromaSiting, Frame, Plane};
 use crate::model::Model;
@@ -69,6 +70,9 @@ pub struct Renderer {
     siting: ChromaSiting,
     faces: Vec<[u16; 3]>,
     mouth: Vec<u16>,
+    /// How the eyes close (SPEC §4.10), and whether to draw them so (streams of 1.5 on).
+    lids: ClosingLids,
+    closing_lids: bool,
     outline: Vec<u16>,
     skirt: bool,
     sharp: bool,
@@ -97,6 +101,8 @@ impl Renderer {
             siting,
             faces: model.faces.clone(),
             mouth: model.mouth_loop().map(<[u16]>::to_vec).unwrap_or_default(),
+            lids: ClosingLids::new(model),
+            closing_lids: true,
             outline: model.boundary_loops.first().cloned().unwrap_or_default(),
             skirt: true,
             sharp: false,
@@ -124,6 +130,13 @@ impl Renderer {
     /// a picture that becomes a new reference (each generation resampled once more).
     pub fn set_sharp(&mut self, on: bool) {
         self.sharp = on;
+    }
+
+    /// Whether a closing upper lid shows lid skin over the eyeball (SPEC §4.10: streams
+    /// of version 1.5 on); off, the plain planar texturing of earlier streams. On by
+    /// default.
+    pub fn set_closing_lids(&mut self, on: bool) {
+        self.closing_lids = on;
     }
 
     /// Draws only what the luma inside `region` (x0, y0, x1, y1, pels, inclusive)
@@ -234,6 +247,13 @@ impl Renderer {
         self.depth_chroma.fill(f32::INFINITY);
 
         let vertices = drawn_vertices(source, target);
+        let mut creases = Vec::new();
+        if self.closing_lids {
+            let source: Vec<[f32; 2]> = vertices.iter().map(|v| [v.sx, v.sy]).collect();
+            let target: Vec<[f32; 2]> = vertices.iter().map(|v| [v.x, v.y]).collect();
+            self.lids.crease_sources(&source, &target, &mut creases);
+        }
+        let lids = self.closing_lids.then_some(&self.lids);
         let mouth = self.mouth_fan(&vertices);
         let skirt = if self.skirt {
             self.skirt_triangles(&vertices)
@@ -291,8 +311,20 @@ impl Renderer {
                 None,
             );
         };
-        for face in &self.faces {
-            let tri = face.map(|i| vertices[i as usize]);
+        for (f, face) in self.faces.iter().enumerate() {
+            let mut tri = face.map(|i| vertices[i as usize]);
+            if let Some(lids) = lids {
+                if lids.is_margin_face(f) {
+                    for (v, i) in tri.iter_mut().zip(face) {
+                        if let Some((_, [sx, sy])) = creases.iter().find(|c| c.0 == *i) {
+                            (v.sx, v.sy) = (*sx, *sy);
+                        }
+                    }
+                }
+                if lids.is_eyeball_face(f) {
+                    tri.iter_mut().for_each(|v| v.z *= 1.0 + EYEBALL_DEPTH_BIAS);
+                }
+            }
             draw(&tri, luma_fill, chroma_fill, mask.as_deref_mut());
         }
         for tri in &skirt {

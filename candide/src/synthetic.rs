@@ -242,6 +242,9 @@ pub fn render_sequence(
     // The truth is the mesh alone: the skirt's warp of the surroundings is no model
     // parameter, so the generator leaves it out.
     renderer.set_skirt(false);
+    // The analysis models the face as plainly textured (the decoder's closing lids, SPEC
+    // §4.10, are not in its model): its accuracy is measured on what it models.
+    renderer.set_closing_lids(false);
     let mut big = canvas.clone();
     let mut noise = SplitMix64::new(config.seed ^ 0x005e_ed0f_5e5e);
     let frames = states.len().max(1);

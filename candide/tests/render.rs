@@ -256,3 +256,84 @@ fn a_luma_region_render_is_the_whole_render_inside_the_region() {
         assert!(part.u == reference.u && part.v == reference.v);
     }
 }
+
+/// The right eye of a skin-coloured reference (200) painted dark between its lids (30)
+/// and with a dark row of lashes (60) between the lid's crease (19) and margin (21);
+/// rendered shut (eyes closed = 1) with the closing lids on or off.
+fn shut_eye(closing_lids: bool) -> (Frame, Vec<candide::ImagePoint>) {
+    let (w, h) = (704, 576);
+    let (model, camera, base) = setup(w, h);
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let open = face.project_state(&camera, &base).unwrap();
+    let mut reference = Frame::filled(w, h, 200, 128, 128);
+    let (x0, x1) = (open[23].position.x.ceil(), open[20].position.x.floor());
+    for y in (open[19].position.y.round() as usize)..=(open[22].position.y.round() as usize) {
+        for x in (x0 as usize)..=(x1 as usize) {
+            let lashes = (y as f64) < open[21].position.y;
+            reference.y.data[y * w + x] = if lashes { 60 } else { 30 };
+        }
+    }
+    let mut state = base.clone();
+    state.set_auv(&model, Auv::EyesClosed, 1.0);
+    let source: Vec<DVec2> = face.project_positions(&camera, &base).unwrap();
+    let target = face.project_state(&camera, &state).unwrap();
+    let mut renderer = Renderer::new(&model, w, h, ChromaSiting::Center);
+    renderer.set_skirt(false);
+    renderer.set_closing_lids(closing_lids);
+    let mut out = reference.clone();
+    renderer
+        .render(&reference, &source, &target, &mut out, None)
+        .unwrap();
+    (out, open)
+}
+
+#[test]
+fn a_shut_eye_is_drawn_as_lid_skin_over_the_eyeball() {
+    // The upper half of the open eye: covered by the closed upper lid.
+    let mean_upper_half = |out: &Frame, open: &[candide::ImagePoint]| {
+        let (top, bottom) = (open[21].position.y, open[22].position.y);
+        let (x0, x1) = (open[105].position.x, open[97].position.x);
+        let mut values = Vec::new();
+        for y in (top.ceil() as usize)..((top + bottom) / 2.0).floor() as usize {
+            for x in (x0.ceil() as usize)..=(x1.floor() as usize) {
+                values.push(out.y.data[y * out.width() + x] as f64);
+            }
+        }
+        assert!(values.len() > 20, "{} pixels", values.len());
+        values.iter().sum::<f64>() / values.len() as f64
+    };
+    let (with_lids, open) = shut_eye(true);
+    let (without, _) = shut_eye(false);
+    let (lid, old) = (
+        mean_upper_half(&with_lids, &open),
+        mean_upper_half(&without, &open),
+    );
+    // Plain texturing stretches the lashes and shows the eyeball through the lid; the
+    // closing lids (SPEC §4.10) draw the reference's skin above the lashes there.
+    assert!(old < 110.0, "plain texturing: {old}");
+    assert!(lid > 150.0, "closing lids: {lid}");
+}
+
+#[test]
+fn closing_lids_leave_an_open_eye_alone() {
+    let (w, h) = (352, 288);
+    let (model, camera, base) = setup(w, h);
+    let reference = texture(w, h);
+    let mut state = base.clone();
+    state.pose.rotation = DVec3::new(0.05, -0.1, 0.02);
+    state.set_auv(&model, Auv::JawDrop, 0.3);
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let source: Vec<DVec2> = face.project_positions(&camera, &base).unwrap();
+    let target = face.project_state(&camera, &state).unwrap();
+    let [plain, lids] = [false, true].map(|on| {
+        let mut renderer = Renderer::new(&model, w, h, ChromaSiting::Center);
+        renderer.set_closing_lids(on);
+        let mut out = reference.clone();
+        renderer
+            .render(&reference, &source, &target, &mut out, None)
+            .unwrap();
+        out
+    });
+    // The eyeball's depth bias changes no visible pixel where no lid passes over it.
+    assert_eq!(plain, lids);
+}

@@ -17,7 +17,7 @@ pub const MAGIC: [u8; 4] = *b"FCDC";
 /// Major version: a decoder refuses any other.
 pub const VERSION_MAJOR: u8 = 1;
 /// Minor version: additions only (new packet types, trailing payload fields).
-pub const VERSION_MINOR: u8 = 4;
+pub const VERSION_MINOR: u8 = 5;
 
 /// Packet type bytes (SPEC.md §3, table 1).
 pub mod kind {
@@ -104,6 +104,10 @@ pub struct Header {
     pub quant: QuantTable,
     /// Number of frames, if known when the header was written.
     pub frame_count: Option<u32>,
+    /// The stream's minor version, as read ([`Header::new`]: this library's,
+    /// [`VERSION_MINOR`], which is what a header is always written with). What a
+    /// decoder draws follows it (SPEC §4.10: the eyes of 1.5).
+    pub minor_version: u8,
 }
 
 impl Header {
@@ -125,6 +129,7 @@ impl Header {
             base: vec![0.0; POSE_COUNT + aus.len()],
             quant: QuantTable::default_for(width, aus.len()),
             frame_count: None,
+            minor_version: VERSION_MINOR,
         }
     }
 
@@ -350,6 +355,7 @@ impl Header {
                 predictor_alpha8,
             },
             frame_count,
+            minor_version: minor,
         };
         header.validate()?;
         Ok(header)

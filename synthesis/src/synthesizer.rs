@@ -80,6 +80,8 @@ impl Synthesizer {
             self.kept = [None, None];
             self.current = 0;
         }
+        // The eyes of stream 1.5 (SPEC §4.10); earlier streams as their encoders drew them.
+        self.renderer.set_closing_lids(header.minor_version >= 5);
         self.camera = header.camera;
         self.units = header.aus.clone();
         self.shape = header.shape.iter().map(|&v| v as f64).collect();
