@@ -16,6 +16,11 @@
 use crate::model::Model;
 use crate::units::Auv;
 
+/// How much taller in the frame than in the reference (the eye's width as the scale) a
+/// lid's band must be before it reaches up: a head turned by 50° (the bound of SPEC
+/// §5.5) makes an open eye's bands 1.56 times as tall as its narrower width says.
+pub const LID_STRETCH_TOLERANCE: f32 = 1.6;
+
 /// How far behind its depth an eyeball triangle is drawn (fraction of the depth; about
 /// a tenth of the face's width at a typical distance, more than the 0.03 model units by
 /// which the eyeball sits behind the lids, less than the nose stands out of the face).
@@ -113,10 +118,11 @@ impl ClosingLids {
     }
 
     /// The texture positions of the creases above stretched lid bands, into `out` as
-    /// (vertex, position): each band's height in the reference made as large as its
-    /// height in the frame (scaled by the eye's width, reference over frame), along the
-    /// line from its margin to its crease. `source` and `target` are every vertex's
-    /// position in the reference and in the frame (any units, each consistent).
+    /// (vertex, position), by SPEC §4.10: a band of height h in the reference and H in
+    /// the frame (scaled by the eye's width, reference over frame) reaches up to a height
+    /// of H − (τ − 1)·h once H > τ·h, τ = [`LID_STRETCH_TOLERANCE`], along the line from
+    /// its margin to its crease. `source` and `target` are every vertex's position in
+    /// the reference and in the frame (any units, each consistent).
     pub fn crease_sources(
         &self,
         source: &[[f32; 2]],
@@ -124,7 +130,12 @@ impl ClosingLids {
         out: &mut Vec<(u16, [f32; 2])>,
     ) {
         out.clear();
-        let length = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        // Not f32::hypot: the platform's libm need not round it the same everywhere, and
+        // both ends of a stream must draw the same picture.
+        let length = |a: [f32; 2], b: [f32; 2]| {
+            let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
+            (dx * dx + dy * dy).sqrt()
+        };
         for eye in &self.eyes {
             let (Some(&(first, _)), Some(&(last, _))) = (eye.first(), eye.last()) else {
                 continue;
@@ -152,14 +163,15 @@ impl ClosingLids {
                 ) else {
                     continue;
                 };
-                let source_height = length(sm, sc);
-                let wanted = length(tm, tc) * scale;
-                if source_height > 1e-3 && wanted > source_height && wanted.is_finite() {
-                    let k = wanted / source_height;
-                    out.push((
-                        crease,
-                        [sm[0] + (sc[0] - sm[0]) * k, sm[1] + (sc[1] - sm[1]) * k],
-                    ));
+                let h = length(sm, sc);
+                let frame_height = length(tm, tc) * scale;
+                if !(h > 1e-3 && frame_height > LID_STRETCH_TOLERANCE * h) {
+                    continue;
+                }
+                let k = (frame_height - (LID_STRETCH_TOLERANCE - 1.0) * h) / h;
+                let moved = [sm[0] + (sc[0] - sm[0]) * k, sm[1] + (sc[1] - sm[1]) * k];
+                if k.is_finite() && moved.iter().all(|v| v.is_finite()) {
+                    out.push((crease, moved));
                 }
             }
         }
@@ -211,11 +223,18 @@ mod tests {
         assert_eq!(vertex, 19);
         let (m, c) = (source[21], source[19]);
         let height = c[1] - m[1];
-        // The band is 2.1 px high in the reference, 6 + 2.1 in the frame's reference scale.
+        // The band is 2.1 px high in the reference, 6 + 2.1 in the frame's reference scale:
+        // it reaches up to 6 + 2.1 − 0.6 × 2.1.
         assert!((moved[0] - c[0]).abs() < 1e-4);
+        let reach = height - 6.0 + (LID_STRETCH_TOLERANCE - 1.0) * height.abs();
         assert!(
-            ((moved[1] - m[1]) - (height - 6.0)).abs() < 1e-3,
+            ((moved[1] - m[1]) - reach).abs() < 1e-3,
             "{moved:?} {m:?} {c:?}"
         );
+        // A head turned 50° narrows the eye, not its bands: nothing moves.
+        let narrow = 50f32.to_radians().cos();
+        let turned: Vec<[f32; 2]> = source.iter().map(|p| [p[0] * narrow, p[1]]).collect();
+        lids.crease_sources(&source, &turned, &mut out);
+        assert!(out.is_empty(), "{out:?}");
     }
 }

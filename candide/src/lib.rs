@@ -24,7 +24,7 @@ mod wfm;
 
 pub use camera::{Camera, ImagePoint};
 pub use error::{CandideError, Result};
-pub use eyes::{ClosingLids, EYEBALL_DEPTH_BIAS};
+pub use eyes::{ClosingLids, EYEBALL_DEPTH_BIAS, LID_STRETCH_TOLERANCE};
 pub use face::{FaceState, ShapedFace, VertexJacobian};
 pub use frame::{ChromaSiting, Frame, Plane};
 pub use model::{Model, Unit, CANDIDE3_WFM};

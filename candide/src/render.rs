@@ -73,6 +73,11 @@ pub struct Renderer {
     /// How the eyes close (SPEC §4.10), and whether to draw them so (streams of 1.5 on).
     lids: ClosingLids,
     closing_lids: bool,
+    /// Scratch of the lids' rule: every vertex in the reference and the frame, and the
+    /// moved creases.
+    lid_source: Vec<[f32; 2]>,
+    lid_target: Vec<[f32; 2]>,
+    creases: Vec<(u16, [f32; 2])>,
     outline: Vec<u16>,
     skirt: bool,
     sharp: bool,
@@ -103,6 +108,9 @@ impl Renderer {
             mouth: model.mouth_loop().map(<[u16]>::to_vec).unwrap_or_default(),
             lids: ClosingLids::new(model),
             closing_lids: true,
+            lid_source: Vec::new(),
+            lid_target: Vec::new(),
+            creases: Vec::new(),
             outline: model.boundary_loops.first().cloned().unwrap_or_default(),
             skirt: true,
             sharp: false,
@@ -247,13 +255,18 @@ impl Renderer {
         self.depth_chroma.fill(f32::INFINITY);
 
         let vertices = drawn_vertices(source, target);
-        let mut creases = Vec::new();
+        self.creases.clear();
         if self.closing_lids {
-            let source: Vec<[f32; 2]> = vertices.iter().map(|v| [v.sx, v.sy]).collect();
-            let target: Vec<[f32; 2]> = vertices.iter().map(|v| [v.x, v.y]).collect();
-            self.lids.crease_sources(&source, &target, &mut creases);
+            self.lid_source.clear();
+            self.lid_source
+                .extend(vertices.iter().map(|v| [v.sx, v.sy]));
+            self.lid_target.clear();
+            self.lid_target.extend(vertices.iter().map(|v| [v.x, v.y]));
+            self.lids
+                .crease_sources(&self.lid_source, &self.lid_target, &mut self.creases);
         }
         let lids = self.closing_lids.then_some(&self.lids);
+        let creases = &self.creases;
         let mouth = self.mouth_fan(&vertices);
         let skirt = if self.skirt {
             self.skirt_triangles(&vertices)

@@ -311,7 +311,7 @@ fn a_shut_eye_is_drawn_as_lid_skin_over_the_eyeball() {
     // Plain texturing stretches the lashes and shows the eyeball through the lid; the
     // closing lids (SPEC §4.10) draw the reference's skin above the lashes there.
     assert!(old < 110.0, "plain texturing: {old}");
-    assert!(lid > 150.0, "closing lids: {lid}");
+    assert!(lid > 130.0, "closing lids: {lid}");
 }
 
 #[test]

@@ -104,9 +104,9 @@ pub struct Header {
     pub quant: QuantTable,
     /// Number of frames, if known when the header was written.
     pub frame_count: Option<u32>,
-    /// The stream's minor version, as read ([`Header::new`]: this library's,
-    /// [`VERSION_MINOR`], which is what a header is always written with). What a
-    /// decoder draws follows it (SPEC §4.10: the eyes of 1.5).
+    /// The stream's minor version, as read and as written ([`Header::new`]: this
+    /// library's, [`VERSION_MINOR`]). What a decoder draws follows it (SPEC §4.10: the
+    /// eyes of 1.5), so a header read and written again keeps it.
     pub minor_version: u8,
 }
 
@@ -233,7 +233,7 @@ impl Header {
 
     fn write(&self, w: &mut ByteWriter) {
         w.u8(VERSION_MAJOR);
-        w.u8(VERSION_MINOR);
+        w.u8(self.minor_version);
         w.varint(self.width as u64);
         w.varint(self.height as u64);
         w.varint(self.fps.0 as u64);
