@@ -136,35 +136,35 @@ impl ClosingLids {
             let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
             (dx * dx + dy * dy).sqrt()
         };
+        // The distance between two vertices in the reference and in the frame.
+        let spans = |a: u16, b: u16| {
+            let (a, b) = (a as usize, b as usize);
+            Some((
+                length(*source.get(a)?, *source.get(b)?),
+                length(*target.get(a)?, *target.get(b)?),
+            ))
+        };
         for eye in &self.eyes {
             let (Some(&(first, _)), Some(&(last, _))) = (eye.first(), eye.last()) else {
                 continue;
             };
-            let (Some(&s0), Some(&s1), Some(&t0), Some(&t1)) = (
-                source.get(first as usize),
-                source.get(last as usize),
-                target.get(first as usize),
-                target.get(last as usize),
-            ) else {
+            let Some((source_width, target_width)) = spans(first, last) else {
                 continue;
             };
-            let (source_width, target_width) = (length(s0, s1), length(t0, t1));
             // A degenerate or absurd eye keeps the plain texturing.
             if !(source_width > 0.5 && target_width > 0.5) {
                 continue;
             }
             let scale = source_width / target_width;
             for &(margin, crease) in eye {
-                let (Some(&sm), Some(&sc), Some(&tm), Some(&tc)) = (
+                let (Some((h, frame_span)), Some(&sm), Some(&sc)) = (
+                    spans(margin, crease),
                     source.get(margin as usize),
                     source.get(crease as usize),
-                    target.get(margin as usize),
-                    target.get(crease as usize),
                 ) else {
                     continue;
                 };
-                let h = length(sm, sc);
-                let frame_height = length(tm, tc) * scale;
+                let frame_height = frame_span * scale;
                 if !(h > 1e-3 && frame_height > LID_STRETCH_TOLERANCE * h) {
                     continue;
                 }
