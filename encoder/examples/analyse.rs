@@ -146,6 +146,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         },
         &camera,
         &calibration,
+        &reference,
     )?;
     let mut synth = Synthesizer::new(model.clone(), &header)?;
     synth.set_reference(reference.clone(), &calibration)?;

@@ -15,8 +15,9 @@
 //! pixels, where a gradient (linear) model of the cost no longer holds.
 
 use crate::EncoderError;
-use candide::{Auv, Camera, FaceState, Model, ShapedFace};
-use facecodec_protocol::QuantTable;
+use candide::{Auv, Camera, FaceState, Frame, Model, ShapedFace};
+use facecodec_protocol::{Header, QuantTable, POSE_COUNT};
+use facecodec_synthesis::Synthesizer;
 
 /// RMS image motion of one base step (pels, at QCIF width; scaled with the frame): the
 /// fine end of the knob range.
@@ -99,4 +100,63 @@ pub fn equal_motion_table(
         })
         .collect();
     Ok(table)
+}
+
+/// Gives the eyes-closed unit the step that costs what one step of a head's shift
+/// costs, measured on pictures: SPEC §4.10 draws a closing lid as lid skin over a dark
+/// eye, a change of the picture that the unit's vertex motion (a few pels over a tenth
+/// of the face) understates by up to three times on a face with dark eyes. Rendered
+/// from `reference` as a 1.5 decoder draws it, one unit of the eyes closing changes
+/// the luma by as much squared error as a shift of the whole face by `e` pels RMS, a
+/// pel right and a pel down standing for the texture's gradients; the base step is
+/// [`STEP_MOTION_QCIF_PELS`] (scaled with the width) over `e`. Measured on the six
+/// shared sequences: 0.33 to 1.0 times the motion's step (akiyo 0.33, carphone and
+/// foreman 0.98-1.0); akiyo +0.45 dB at 300 bit/s. Headers before 1.5 and units
+/// without a visible closing keep the motion's step.
+pub fn weigh_closing_lids(
+    model: &Model,
+    header: &mut Header,
+    reference: &Frame,
+) -> Result<(), EncoderError> {
+    let Some(k) = header
+        .aus
+        .iter()
+        .position(|&u| u == Auv::EyesClosed)
+        .map(|p| p + POSE_COUNT)
+    else {
+        return Ok(());
+    };
+    if header.minor_version < 5 {
+        return Ok(());
+    }
+    let mut synth = Synthesizer::new(model.clone(), header)?;
+    synth.set_texture(reference.clone())?;
+    let base = header.base.clone();
+    let neutral = synth.render(&base)?;
+    let mut squared_change = |k: usize, delta: f32| -> Result<f64, EncoderError> {
+        let mut x = base.clone();
+        if let Some(v) = x.get_mut(k) {
+            *v += delta;
+        }
+        let picture = synth.render(&x)?;
+        Ok(neutral
+            .y
+            .data
+            .iter()
+            .zip(&picture.y.data)
+            .map(|(&a, &b)| (f64::from(a) - f64::from(b)).powi(2))
+            .sum())
+    };
+    // th and tv, the shifts right and down (pels).
+    let shift = 0.5 * (squared_change(3, 1.0)? + squared_change(4, 1.0)?);
+    let closed = squared_change(k, 1.0)?;
+    if !(shift > 0.0 && closed > 0.0) {
+        return Ok(());
+    }
+    let equivalent_pels = (closed / shift).sqrt();
+    let target = STEP_MOTION_QCIF_PELS * header.width.max(1) as f64 / 176.0;
+    if let Some(step) = header.quant.base_steps.get_mut(k) {
+        *step = (target / equivalent_pels).clamp(1e-6, 1.0) as f32;
+    }
+    Ok(())
 }

@@ -131,12 +131,14 @@ pub fn same_camera(a: &Camera, b: &Camera) -> bool {
 }
 
 /// The header of a stream (camera, shape, base state from the calibration, and the
-/// quantiser steps that cost every parameter the same face MSE).
+/// quantiser steps that cost every parameter the same face MSE: by its motion, the
+/// eyes closing by its picture of `reference`).
 pub fn build_header(
     model: &Model,
     config: &EncoderConfig,
     camera: &Camera,
     calibration: &FaceState,
+    reference: &Frame,
 ) -> Result<Header, EncoderError> {
     let f = &config.format;
     let units = &config.units;
@@ -149,6 +151,7 @@ pub fn build_header(
     h.base = parameter_vector(model, calibration, units);
     h.quant =
         crate::quantiser::equal_motion_table(model, camera, calibration, units, f.width as u32)?;
+    crate::quantiser::weigh_closing_lids(model, &mut h, reference)?;
     h.frame_count = config
         .frame_count
         .and_then(|n| u32::try_from(n).ok())
@@ -349,7 +352,7 @@ impl Stream {
             }
         }
         let calibration = coded_state(&model, calibration, &config.units);
-        let header = build_header(&model, &config, &camera, &calibration)?;
+        let header = build_header(&model, &config, &camera, &calibration, reference)?;
         header.validate()?;
         let fps = config.format.fps_f64();
         let mut packets = PacketConfig::frames(config.frames_per_packet());
