@@ -105,39 +105,54 @@ fn committed_stream_decodes_to_the_committed_parameters_and_frames() {
 }
 
 /// The clip's stream as the 1.4 encoder wrote it, and frames 0, 15 and 29 as the 1.4
-/// decoder drew them (committed before stream 1.5).
+/// decoder drew them (committed before stream 1.5); the same of 1.5 (before 1.6).
 const CLIP_STREAM_1_4: &str = "carphone_clip_qcif.v1_4.fcdc";
 const CLIP_FRAMES_1_4: &str = "carphone_clip_qcif.v1_4.decoded.y4m";
+const CLIP_STREAM_1_5: &str = "carphone_clip_qcif.v1_5.fcdc";
+const CLIP_FRAMES_1_5: &str = "carphone_clip_qcif.v1_5.decoded.y4m";
 
-#[test]
-fn a_version_1_4_stream_is_drawn_exactly_as_the_1_4_decoder_drew_it() {
-    let bytes = std::fs::read(fixture(CLIP_STREAM_1_4)).unwrap();
-    assert_eq!(&bytes[4..6], &[1, 4], "a 1.4 stream");
+/// The stream `stream` of minor version `minor` is drawn exactly as its own decoder drew
+/// it (`frames`), and relabelled as the next minor version it is drawn otherwise: the
+/// version is what keeps an old stream exact.
+fn drawn_exactly_as_its_decoder_drew_it(stream: &str, frames: &str, minor: u8) {
+    let bytes = std::fs::read(fixture(stream)).unwrap();
+    assert_eq!(&bytes[4..6], &[1, minor], "a 1.{minor} stream");
     let d = decode_bytes(&bytes, 1 << 16);
     assert!(d.fatal.is_none(), "{:?}", d.fatal);
     assert_eq!(d.frames.len(), 30);
-    let (_, stored) = read_all(fixture(CLIP_FRAMES_1_4)).unwrap();
+    let (_, stored) = read_all(fixture(frames)).unwrap();
     assert_eq!(stored.len(), STORED.len());
     for (s, &k) in stored.iter().zip(&STORED) {
         assert!(
             d.frames[k] == *s,
-            "frame {k} differs from the 1.4 decoder's"
+            "frame {k} differs from the 1.{minor} decoder's"
         );
     }
-    // The same packets under a 1.5 signature and Header are drawn otherwise (its
-    // patched frames, whose lids close a little): the version is what keeps 1.4 exact.
     let mut relabelled = bytes.clone();
-    relabelled[5] = 5;
+    relabelled[5] = minor + 1;
     // The Header: type 0x01, a 2-byte length (251 bytes), major, minor, ..., CRC-32.
     assert_eq!(&relabelled[6..9], &[0x01, 0xfb, 0x01]);
     let end = 9 + 251;
-    relabelled[10] = 5;
+    relabelled[10] = minor + 1;
     let check = facecodec_protocol::crc32(&relabelled[6..end]).to_le_bytes();
     relabelled[end..end + 4].copy_from_slice(&check);
     let d = decode_bytes(&relabelled, 1 << 16);
     assert!(d.fatal.is_none(), "{:?}", d.fatal);
     assert!(
         stored.iter().zip(&STORED).any(|(s, &k)| d.frames[k] != *s),
-        "the 1.5 rule draws this clip as 1.4 did"
+        "the 1.{} rules draw this clip as 1.{minor} did",
+        minor + 1
     );
+}
+
+/// 1.5's closing lids change its patched frames.
+#[test]
+fn a_version_1_4_stream_is_drawn_exactly_as_the_1_4_decoder_drew_it() {
+    drawn_exactly_as_its_decoder_drew_it(CLIP_STREAM_1_4, CLIP_FRAMES_1_4, 4);
+}
+
+/// 1.6's deblocked patches change its patched frames and its refined texture.
+#[test]
+fn a_version_1_5_stream_is_drawn_exactly_as_the_1_5_decoder_drew_it() {
+    drawn_exactly_as_its_decoder_drew_it(CLIP_STREAM_1_5, CLIP_FRAMES_1_5, 5);
 }

@@ -20,7 +20,7 @@ fn refinement_of(encoded: &Encoded) -> TexturePatch {
             _ => None,
         })
         .expect("no refinement");
-    facecodec_protocol::decode_patch(&data, 176, 144).unwrap()
+    facecodec_protocol::decode_patch(&data, 176, 144, true).unwrap()
 }
 
 /// Luma PSNR of `decoded` against `original` over the rectangle of `patch`.

@@ -582,7 +582,13 @@ impl Stream {
             let room = (budget as u64).saturating_sub(n + TEXTURE_PACKET_OVERHEAD as u64);
             if let Some(data) = finest_patch_within(&refinement, room as usize)? {
                 // What the decoder adds: the coded residual, not the exact one.
-                decode_patch(&data, frame.width(), frame.height())?.apply(&mut decoded)?;
+                decode_patch(
+                    &data,
+                    frame.width(),
+                    frame.height(),
+                    self.header.deblocks_patches(),
+                )?
+                .apply(&mut decoded)?;
                 let refinement_bytes = self.emit_as(
                     Packet::ReferenceTexture(ReferenceTexture {
                         codec: texture_codec::RESIDUAL_REFINEMENT,
@@ -1128,7 +1134,12 @@ impl Stream {
         let Some(data) = finest_patch_within(&residual, data_budget)? else {
             return Ok(None);
         };
-        let patch = decode_patch(&data, frame.width(), frame.height())?;
+        let patch = decode_patch(
+            &data,
+            frame.width(),
+            frame.height(),
+            self.header.deblocks_patches(),
+        )?;
         // What the decoder will draw: the prediction plus the patch (SPEC §4.2's codec 3,
         // as `Synthesizer::patch_reference` does it).
         let mut picture = predicted.clone();

@@ -17,7 +17,7 @@ pub const MAGIC: [u8; 4] = *b"FCDC";
 /// Major version: a decoder refuses any other.
 pub const VERSION_MAJOR: u8 = 1;
 /// Minor version: additions only (new packet types, trailing payload fields).
-pub const VERSION_MINOR: u8 = 5;
+pub const VERSION_MINOR: u8 = 6;
 
 /// Packet type bytes (SPEC.md §3, table 1).
 pub mod kind {
@@ -106,7 +106,8 @@ pub struct Header {
     pub frame_count: Option<u32>,
     /// The stream's minor version, as read and as written ([`Header::new`]: this
     /// library's, [`VERSION_MINOR`]). What a decoder draws follows it (SPEC §4.10: the
-    /// eyes of 1.5), so a header read and written again keeps it.
+    /// eyes of 1.5; §4.2.1: the patches of 1.6), so a header read and written again
+    /// keeps it.
     pub minor_version: u8,
 }
 
@@ -131,6 +132,12 @@ impl Header {
             frame_count: None,
             minor_version: VERSION_MINOR,
         }
+    }
+
+    /// Whether the stream's patches and refinements are deblocked (SPEC §4.2.1, from
+    /// version 1.6 on).
+    pub fn deblocks_patches(&self) -> bool {
+        self.minor_version >= 6
     }
 
     /// Number of parameters per frame: 6 pose + one per AU.

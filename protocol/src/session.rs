@@ -217,7 +217,12 @@ impl StreamDecoder {
                     || t.codec == texture_codec::RESIDUAL_REFINEMENT
                 {
                     let frame_index = t.frame_index;
-                    match decode_patch(&t.data, h.width as usize, h.height as usize) {
+                    match decode_patch(
+                        &t.data,
+                        h.width as usize,
+                        h.height as usize,
+                        h.deblocks_patches(),
+                    ) {
                         Ok(patch) if t.codec == texture_codec::RESIDUAL_PATCH => {
                             out.push(StreamEvent::Patch { frame_index, patch })
                         }
