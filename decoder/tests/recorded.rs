@@ -151,7 +151,8 @@ fn a_version_1_4_stream_is_drawn_exactly_as_the_1_4_decoder_drew_it() {
     drawn_exactly_as_its_decoder_drew_it(CLIP_STREAM_1_4, CLIP_FRAMES_1_4, 4);
 }
 
-/// 1.6's deblocked patches change its patched frames and its refined texture.
+/// 1.6's deblocking changes its patched frames (the patch at frame 4: its limit, 14, leaves
+/// room for jumps to smooth).
 #[test]
 fn a_version_1_5_stream_is_drawn_exactly_as_the_1_5_decoder_drew_it() {
     drawn_exactly_as_its_decoder_drew_it(CLIP_STREAM_1_5, CLIP_FRAMES_1_5, 5);

@@ -20,7 +20,15 @@ fn refinement_of(encoded: &Encoded) -> TexturePatch {
             _ => None,
         })
         .expect("no refinement");
-    facecodec_protocol::decode_patch(&data, 176, 144, true).unwrap()
+    let deblocked = encoded
+        .packets
+        .iter()
+        .find_map(|p| match &p.packet {
+            Packet::Header(h) => Some(h.deblocks_patches()),
+            _ => None,
+        })
+        .expect("no header");
+    facecodec_protocol::decode_patch(&data, 176, 144, deblocked).unwrap()
 }
 
 /// Luma PSNR of `decoded` against `original` over the rectangle of `patch`.

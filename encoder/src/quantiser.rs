@@ -102,6 +102,9 @@ pub fn equal_motion_table(
     Ok(table)
 }
 
+/// Below this much closing left before its bound (units) the pictures are not measured.
+const MIN_MEASURED_CLOSING: f64 = 0.25;
+
 /// Gives the eyes-closed unit the step that costs what one step of a head's shift
 /// costs, measured on pictures: SPEC §4.10 draws a closing lid as lid skin over a dark
 /// eye, a change of the picture that the unit's vertex motion (a few pels over a tenth
@@ -110,9 +113,9 @@ pub fn equal_motion_table(
 /// the luma by as much squared error as a shift of the whole face by `e` pels RMS, a
 /// pel right and a pel down standing for the texture's gradients; the base step is
 /// [`STEP_MOTION_QCIF_PELS`] (scaled with the width) over `e`. Measured on the six
-/// shared sequences: 0.33 to 1.0 times the motion's step (akiyo 0.33, carphone and
-/// foreman 0.98-1.0); akiyo +0.45 dB at 300 bit/s. Headers before 1.5 and units
-/// without a visible closing keep the motion's step.
+/// shared sequences: 0.33 to 0.97 times the motion's step (akiyo 0.33, carphone and
+/// foreman 0.94-0.97); akiyo +0.45 dB at 300 bit/s. Never coarser than the motion's
+/// step; headers before 1.5, and bases less than a quarter unit from shut, keep it.
 pub fn weigh_closing_lids(
     model: &Model,
     header: &mut Header,
@@ -132,6 +135,19 @@ pub fn weigh_closing_lids(
     let mut synth = Synthesizer::new(model.clone(), header)?;
     synth.set_texture(reference.clone())?;
     let base = header.base.clone();
+    // The closing drawn: a base already partly closed leaves less than a unit before
+    // the plausible bound (SPEC §5.5), and the pictures measure only that much.
+    let closing = {
+        let mut shut = base.clone();
+        if let Some(v) = shut.get_mut(k) {
+            *v += 1.0;
+        }
+        synth.drawn_state(&shut).auv(model, Auv::EyesClosed)
+            - synth.drawn_state(&base).auv(model, Auv::EyesClosed)
+    };
+    if closing.is_nan() || closing <= MIN_MEASURED_CLOSING {
+        return Ok(());
+    }
     let neutral = synth.render(&base)?;
     let mut squared_change = |k: usize, delta: f32| -> Result<f64, EncoderError> {
         let mut x = base.clone();
@@ -153,10 +169,13 @@ pub fn weigh_closing_lids(
     if !(shift > 0.0 && closed > 0.0) {
         return Ok(());
     }
-    let equivalent_pels = (closed / shift).sqrt();
+    let equivalent_pels = (closed / shift).sqrt() / closing;
     let target = STEP_MOTION_QCIF_PELS * header.width.max(1) as f64 / 176.0;
     if let Some(step) = header.quant.base_steps.get_mut(k) {
-        *step = (target / equivalent_pels).clamp(1e-6, 1.0) as f32;
+        // Never coarser than the motion's: a closing the reference hardly shows (its
+        // eyes shut, or too small to see) still moves the lids.
+        let rendered = (target / equivalent_pels).clamp(1e-6, 1.0) as f32;
+        *step = step.min(rendered);
     }
     Ok(())
 }

@@ -143,21 +143,29 @@ fn the_eyes_closing_gets_the_step_of_what_it_draws() {
     // The same face with nothing to see where the eyes are: closing them draws nothing,
     // and the step is the motion's again.
     let flat = without_eyes(&model, &header, &reference);
-    let (_, flat_header, flat_motion_step, _) = portrait_header(&flat);
+    let (_, flat_header, _, _) = portrait_header(&flat);
     let no_eyes = flat_header.quant.base_steps[k];
     println!("without eyes: step {no_eyes:.4}");
-    assert_eq!(flat_motion_step, motion_step);
     assert_eq!(no_eyes, motion_step);
     // Every other parameter keeps its motion's step.
-    for (j, (&a, &b)) in header
+    let model_camera_state = portrait(&model);
+    let motion = equal_motion_table(
+        &model,
+        &model_camera_state.truth.camera,
+        &model_camera_state.truth.states[0],
+        &header.aus,
+        176,
+    )
+    .unwrap();
+    for (j, (&a, &m)) in header
         .quant
         .base_steps
         .iter()
-        .zip(&flat_header.quant.base_steps)
+        .zip(&motion.base_steps)
         .enumerate()
     {
         if j != k {
-            assert_eq!(a, b, "parameter {j}");
+            assert_eq!(a, m, "parameter {j}");
         }
     }
 }
@@ -170,4 +178,20 @@ fn a_stream_before_the_closing_lids_keeps_the_motions_step() {
     header.quant.base_steps[k] = motion_step;
     weigh_closing_lids(&model, &mut header, &reference).unwrap();
     assert_eq!(header.quant.base_steps[k], motion_step);
+}
+
+#[test]
+fn eyes_shut_in_the_reference_keep_the_motions_step() {
+    let reference = portrait_frame();
+    let (model, mut header, motion_step, k) = portrait_header(&reference);
+    // The calibrated base already shut: no closing is left to measure.
+    header.base[k] = 1.0;
+    header.quant.base_steps[k] = motion_step;
+    weigh_closing_lids(&model, &mut header, &reference).unwrap();
+    assert_eq!(header.quant.base_steps[k], motion_step);
+    // Half shut: half a unit is measured, and scaled to one.
+    header.base[k] = 0.5;
+    weigh_closing_lids(&model, &mut header, &reference).unwrap();
+    let half = header.quant.base_steps[k];
+    assert!(half < motion_step, "{half} against {motion_step}");
 }

@@ -649,6 +649,33 @@ mod tests {
         }
     }
 
+    #[test]
+    fn hostile_coarse_patches_deblock_without_a_panic() {
+        // Large residuals at coarse steps (limits up to 256 for luma, 512 for chroma),
+        // on rectangles whose chroma planes are odd or a single sample.
+        let a = gradient_frame(64, 48, 0);
+        let mut b = a.clone();
+        b.y.data.iter_mut().for_each(|v| *v = 255 - *v);
+        b.u.data.iter_mut().for_each(|v| *v = 255 - *v);
+        for (w, h) in [(64, 48), (18, 18), (2, 2), (10, 26), (34, 2)] {
+            let patch = TexturePatch::between(&a, &b, 0, 0, w, h).unwrap();
+            for index in [30, 45, 60] {
+                let data = encode_patch(&patch, index).unwrap();
+                let decoded = decode_patch(&data, 64, 48, true).unwrap();
+                let mut picture = a.clone();
+                decoded.apply(&mut picture).unwrap();
+                for i in 0..data.len() {
+                    let mut d = data.clone();
+                    d[i] ^= 0x5A;
+                    if let Ok(p) = decode_patch(&d, 64, 48, true) {
+                        let mut picture = a.clone();
+                        let _ = p.apply(&mut picture);
+                    }
+                }
+            }
+        }
+    }
+
     /// A plane of `w` × `h` whose samples are `f(x, y)`.
     fn plane(w: usize, h: usize, f: impl Fn(usize, usize) -> i16) -> ResidualPlane {
         ResidualPlane {
