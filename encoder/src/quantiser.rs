@@ -149,9 +149,9 @@ pub fn weigh_closing_lids(
         return Ok(());
     }
     let neutral = synth.render(&base)?;
-    let mut squared_change = |k: usize, delta: f32| -> Result<f64, EncoderError> {
+    let mut squared_change = |parameter: usize, delta: f32| -> Result<f64, EncoderError> {
         let mut x = base.clone();
-        if let Some(v) = x.get_mut(k) {
+        if let Some(v) = x.get_mut(parameter) {
             *v += delta;
         }
         let picture = synth.render(&x)?;

@@ -472,47 +472,32 @@ fn deblocking_limit(step: f32) -> i32 {
 /// edge of the picture, kept): p1 + δ/8, p0 + 3δ/8, q0 − 3δ/8, q1 − δ/8, in integers
 /// rounded towards zero. The vertical edges first, then the horizontal ones on the
 /// result.
-pub fn deblock_residual(plane: &mut ResidualPlane, limit: i32) {
+fn deblock_residual(plane: &mut ResidualPlane, limit: i32) {
     let (w, h) = (plane.width, plane.height);
-    let ramp = |p1: &mut i16, p0: &mut i16, q0: &mut i16, q1: &mut i16| {
-        let delta = i32::from(*q0) - i32::from(*p0);
+    // p1 p0 | q0 q1 at these indices of the plane.
+    let mut ramp = |[p1, p0, q0, q1]: [usize; 4]| {
+        let data = &mut plane.data;
+        let delta = i32::from(data[q0]) - i32::from(data[p0]);
         if delta == 0 || delta.abs() >= limit {
             return;
         }
         let eighth = |k: i32| (delta * k / 8) as i16;
-        *p1 += eighth(1);
-        *p0 += eighth(3);
-        *q0 -= eighth(3);
-        *q1 -= eighth(1);
+        data[p1] += eighth(1);
+        data[p0] += eighth(3);
+        data[q0] -= eighth(3);
+        data[q1] -= eighth(1);
     };
     for y in 0..h {
-        let row = &mut plane.data[y * w..(y + 1) * w];
-        let mut x = 8;
-        while x + 2 <= w {
-            let (left, right) = row.split_at_mut(x);
-            let (l1, l0) = left[x - 2..].split_at_mut(1);
-            let (r0, r1) = right[..2].split_at_mut(1);
-            ramp(&mut l1[0], &mut l0[0], &mut r0[0], &mut r1[0]);
-            x += 8;
+        for x in (8..w.saturating_sub(1)).step_by(8) {
+            let i = y * w + x;
+            ramp([i - 2, i - 1, i, i + 1]);
         }
     }
-    let mut y = 8;
-    while y + 2 <= h {
+    for y in (8..h.saturating_sub(1)).step_by(8) {
         for x in 0..w {
             let i = |r: usize| r * w + x;
-            let (mut p1, mut p0, mut q0, mut q1) = (
-                plane.data[i(y - 2)],
-                plane.data[i(y - 1)],
-                plane.data[i(y)],
-                plane.data[i(y + 1)],
-            );
-            ramp(&mut p1, &mut p0, &mut q0, &mut q1);
-            plane.data[i(y - 2)] = p1;
-            plane.data[i(y - 1)] = p0;
-            plane.data[i(y)] = q0;
-            plane.data[i(y + 1)] = q1;
+            ramp([i(y - 2), i(y - 1), i(y), i(y + 1)]);
         }
-        y += 8;
     }
 }
 
@@ -618,12 +603,17 @@ mod tests {
         assert!(coarse < fine, "{coarse} bytes at step 32, {fine} at step 2");
     }
 
-    #[test]
-    fn hostile_patch_data_is_an_error_not_a_panic() {
+    /// The data of a whole-frame patch between two 64 × 48 gradients, at `step_index`.
+    fn gradient_patch_data(step_index: u8) -> Vec<u8> {
         let a = gradient_frame(64, 48, 0);
         let b = gradient_frame(64, 48, 9);
         let patch = TexturePatch::between(&a, &b, 0, 0, 64, 48).unwrap();
-        let data = encode_patch(&patch, 3).unwrap();
+        encode_patch(&patch, step_index).unwrap()
+    }
+
+    #[test]
+    fn hostile_patch_data_is_an_error_not_a_panic() {
+        let data = gradient_patch_data(3);
         // Rectangles outside the frame or on odd pels.
         for (x, y, w, h) in [(60, 0, 8, 8), (0, 0, 66, 8), (1, 0, 8, 8), (0, 0, 0, 8)] {
             let mut bad = ByteWriter::new();
@@ -719,10 +709,7 @@ mod tests {
 
     #[test]
     fn a_deblocked_patch_differs_only_beside_block_edges() {
-        let a = gradient_frame(64, 48, 0);
-        let b = gradient_frame(64, 48, 9);
-        let patch = TexturePatch::between(&a, &b, 0, 0, 64, 48).unwrap();
-        let data = encode_patch(&patch, 40).unwrap();
+        let data = gradient_patch_data(40);
         let plain = decode_patch(&data, 64, 48, false).unwrap();
         let smooth = decode_patch(&data, 64, 48, true).unwrap();
         let beside_edge = |v: usize| matches!(v % 8, 0 | 1 | 6 | 7);
