@@ -173,7 +173,8 @@ fn texture_updates_keep_the_rate_rule() {
 
 /// A 1.1 decoder knows neither codec 3 nor UseReference: it skips them (SPEC §2) and
 /// draws every frame from the start-up texture, exactly as if they were not there.
-/// Modelled by renaming them to a codec and a packet type this decoder does not know.
+/// Modelled by renaming them to a codec and a packet type this decoder does not know
+/// (0x7E: the 0x4B this test once used became MouthInterior in 1.4).
 #[test]
 fn an_older_decoder_skips_patches_and_switches() {
     let encoded = long_encode(1000.0);
@@ -190,7 +191,7 @@ fn an_older_decoder_skips_patches_and_switches() {
                 Some(Packet::ReferenceTexture(t))
             }
             Packet::UseReference { frame_index, .. } => Some(Packet::Unknown {
-                kind: 0x4B,
+                kind: 0x7E,
                 payload: vec![*frame_index as u8, 0],
             }),
             _ => None,

@@ -770,12 +770,17 @@ impl Packet {
 pub(crate) enum Framed {
     /// A packet and the bytes it used.
     Packet(Packet, usize),
+    /// An intact packet (its check matches) whose payload does not parse, and the bytes
+    /// it used: one damaged packet to pass over, not a place to resynchronise from.
+    Malformed(ProtocolError, usize),
     /// The buffer holds only a prefix of a (so far plausible) packet of at least `needed` bytes.
     NeedMore { needed: usize },
 }
 
 /// Frames one packet at the start of `buf`: type check, length limit, integrity check,
 /// then payload parsing. Errors mean "no valid packet starts here".
+/// Only the framing decides where a packet ends: a payload that does not parse still
+/// ends at its length (`Malformed`), so a reader skips exactly it and nothing after it.
 pub(crate) fn frame_packet(buf: &[u8], limits: &Limits) -> Result<Framed> {
     let Some(&kind_byte) = buf.first() else {
         return Ok(Framed::NeedMore { needed: 1 });
@@ -829,10 +834,10 @@ pub(crate) fn frame_packet(buf: &[u8], limits: &Limits) -> Result<Framed> {
         });
     }
     let payload = body.get(1 + len_bytes..).unwrap_or(&[]);
-    Ok(Framed::Packet(
-        Packet::from_payload(kind_byte, payload)?,
-        total,
-    ))
+    Ok(match Packet::from_payload(kind_byte, payload) {
+        Ok(packet) => Framed::Packet(packet, total),
+        Err(e) => Framed::Malformed(e, total),
+    })
 }
 
 /// Decodes exactly one packet (a datagram): trailing bytes are an error.
@@ -843,11 +848,14 @@ pub fn decode_packet(bytes: &[u8]) -> Result<Packet> {
 /// [`decode_packet`] with other limits.
 pub fn decode_packet_with(bytes: &[u8], limits: &Limits) -> Result<Packet> {
     match frame_packet(bytes, limits)? {
-        Framed::Packet(p, used) if used == bytes.len() => Ok(p),
-        Framed::Packet(_, used) => Err(ProtocolError::invalid(
-            "datagram",
-            format!("{} bytes after the packet", bytes.len() - used),
-        )),
+        Framed::Packet(_, used) | Framed::Malformed(_, used) if used != bytes.len() => {
+            Err(ProtocolError::invalid(
+                "datagram",
+                format!("{} bytes after the packet", bytes.len() - used),
+            ))
+        }
+        Framed::Packet(p, _) => Ok(p),
+        Framed::Malformed(e, _) => Err(e),
         Framed::NeedMore { needed } => Err(ProtocolError::UnexpectedEof {
             available: bytes.len(),
             needed,

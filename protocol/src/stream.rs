@@ -234,11 +234,13 @@ impl StreamReader {
         match frame_packet(rest, &self.limits) {
             Err(_) => Ok(false),
             Ok(Framed::NeedMore { needed }) => Err(at + needed),
-            Ok(Framed::Packet(_, used)) => {
+            // An intact packet with a payload this reader cannot parse still ends where
+            // its length says: a boundary as good as a parsed one.
+            Ok(Framed::Packet(_, used) | Framed::Malformed(_, used)) => {
                 match frame_packet(rest.get(used..).unwrap_or(&[]), &self.limits) {
                     Err(_) => Ok(false),
                     Ok(Framed::NeedMore { needed }) => Err(at + used + needed),
-                    Ok(Framed::Packet(..)) => Ok(true),
+                    Ok(Framed::Packet(..) | Framed::Malformed(..)) => Ok(true),
                 }
             }
         }
@@ -366,6 +368,22 @@ impl StreamReader {
                     self.packets += 1;
                     self.shift_look_ahead(used);
                     return Ok(Some(packet));
+                }
+                Ok(Framed::Malformed(cause, used)) => {
+                    if let Some(e) = self.take_skip() {
+                        return Err(e);
+                    }
+                    // Exactly this packet's bytes are passed over: the next packet is
+                    // read as it is (a byte-wise search from here could fall into a
+                    // false length and skip good packets with it).
+                    let offset = self.offset();
+                    self.pos += used;
+                    self.shift_look_ahead(used);
+                    return Err(ProtocolError::Corrupt {
+                        offset,
+                        skipped: used as u64,
+                        cause: Box::new(cause),
+                    });
                 }
                 Ok(Framed::NeedMore { needed }) => {
                     if !self.eof {

@@ -534,3 +534,55 @@ fn a_mouth_interior_is_a_frame_index_and_three_bytes() {
     longer.extend(crc.to_le_bytes());
     assert_eq!(decode_packet(&longer).unwrap(), packet);
 }
+
+/// An intact packet (its check matches) whose payload does not parse is one damaged
+/// packet: the reader passes over exactly its bytes and reads the next packets as they
+/// are, at any chunking. (Searching byte by byte from inside it, a live reader met false
+/// length claims and looked for two valid packets in a row; with another malformed one
+/// two packets on, it skipped the good packet between them too: a MouthInterior with a
+/// malformed frame index once cost the Parameters packet after it.)
+#[test]
+fn a_malformed_payload_costs_only_its_own_packet() {
+    // A MouthInterior whose frame index is a malformed varint (a continuation byte,
+    // then a zero byte), with a valid check.
+    let bad = Packet::Unknown {
+        kind: kind::MOUTH_INTERIOR,
+        payload: vec![0xAC, 0x00],
+    }
+    .to_bytes()
+    .unwrap();
+    assert!(decode_packet(&bad).is_err());
+    let good: Vec<Packet> = (0..4)
+        .map(|k| Packet::Tracking {
+            frame_index: 100 + k,
+            lost: k % 2 == 1,
+        })
+        .collect();
+    // good 0, bad, good 1, bad, good 2, good 3.
+    let mut bytes = write_all(&good[..1]);
+    let mut bad_at = Vec::new();
+    for (k, p) in good.iter().enumerate().skip(1) {
+        if k < 3 {
+            bad_at.push(bytes.len() as u64);
+            bytes.extend(&bad);
+        }
+        bytes.extend(p.to_bytes().unwrap());
+    }
+    for chunk in [1, 3, 7, 64, bytes.len()] {
+        let out = read_all(&bytes, chunk);
+        let packets: Vec<&Packet> = out.iter().filter_map(|r| r.as_ref().ok()).collect();
+        assert_eq!(packets, good.iter().collect::<Vec<_>>(), "chunk {chunk}");
+        let skips: Vec<(u64, u64)> = out
+            .iter()
+            .filter_map(|r| match r {
+                Err(ProtocolError::Corrupt {
+                    offset, skipped, ..
+                }) => Some((*offset, *skipped)),
+                Err(e) => panic!("chunk {chunk}: {e:?}"),
+                Ok(_) => None,
+            })
+            .collect();
+        let expected: Vec<(u64, u64)> = bad_at.iter().map(|&at| (at, bad.len() as u64)).collect();
+        assert_eq!(skips, expected, "chunk {chunk}");
+    }
+}
