@@ -82,7 +82,7 @@ pub struct Renderer {
     skirt: bool,
     sharp: bool,
     /// Only the luma inside this rectangle (x0, y0, x1, y1, inclusive) is wanted.
-    luma_region: Option<[f32; 4]>,
+    luma_region: Option<[usize; 4]>,
     /// The flat colour of an open mouth the reference cannot texture (Y, U, V).
     mouth_interior: [u8; 3],
     depth_luma: Vec<f32>,
@@ -149,12 +149,13 @@ impl Renderer {
 
     /// Draws only what the luma inside `region` (x0, y0, x1, y1, pels, inclusive)
     /// needs: luma only (the chroma planes stay the reference's), and only the triangles
-    /// that reach into the region. Inside it the luma is exactly that of a whole render
-    /// (a pixel is only ever drawn by triangles that cover it, and each of them reaches
-    /// into the region): for a look at the face's box at a fraction of the cost. None:
-    /// whole frames again.
+    /// that reach into the region, each clipped to it. Inside it the luma is exactly that
+    /// of a whole render (a pixel is only ever drawn by triangles that cover it, each of
+    /// them reaches into the region, and a clipped row steps its values from the same
+    /// first pixel): for a look at the face's box at a fraction of the cost. None: whole
+    /// frames again.
     pub fn set_luma_region(&mut self, region: Option<[usize; 4]>) {
-        self.luma_region = region.map(|r| r.map(|v| v as f32));
+        self.luma_region = region;
     }
 
     /// The colour (Y, U, V) of an open mouth's interior where the reference has no open
@@ -251,8 +252,26 @@ impl Renderer {
                 m.data.fill(0);
             }
         }
-        self.depth_luma.fill(f32::INFINITY);
-        self.depth_chroma.fill(f32::INFINITY);
+        match self.luma_region {
+            // Only the region's depths are read (every row is clipped to it).
+            Some([x0, y0, x1, y1]) => {
+                for row in self
+                    .depth_luma
+                    .chunks_exact_mut(w)
+                    .take(y1.saturating_add(1))
+                    .skip(y0)
+                {
+                    let end = x1.saturating_add(1).min(w);
+                    if let Some(inside) = row.get_mut(x0.min(end)..end) {
+                        inside.fill(f32::INFINITY);
+                    }
+                }
+            }
+            None => {
+                self.depth_luma.fill(f32::INFINITY);
+                self.depth_chroma.fill(f32::INFINITY);
+            }
+        }
 
         let vertices = drawn_vertices(source, target);
         self.creases.clear();
@@ -303,17 +322,26 @@ impl Renderer {
         let region = self.luma_region;
         // Every triangle is drawn twice: Y at full resolution, U and V on the chroma grid.
         let mut draw = |tri: &[Vertex; 3], luma: Fill, chroma: Fill, mask: Option<&mut Mask>| {
-            if let Some([x0, y0, x1, y1]) = region {
+            if let Some(clip) = region {
+                let [x0, y0, x1, y1] = clip.map(|v| v as f32);
                 let reaches = tri.iter().any(|v| v.x >= x0)
                     && tri.iter().any(|v| v.x <= x1)
                     && tri.iter().any(|v| v.y >= y0)
                     && tri.iter().any(|v| v.y <= y1);
                 if reaches {
-                    raster(tri, luma, &mut self.depth_luma, out_y, None, mask);
+                    raster(
+                        tri,
+                        luma,
+                        &mut self.depth_luma,
+                        out_y,
+                        None,
+                        mask,
+                        Some(clip),
+                    );
                 }
                 return;
             }
-            raster(tri, luma, &mut self.depth_luma, out_y, None, mask);
+            raster(tri, luma, &mut self.depth_luma, out_y, None, mask, None);
             let ctri = tri.map(|v| to_chroma(&v));
             raster(
                 &ctri,
@@ -321,6 +349,7 @@ impl Renderer {
                 &mut self.depth_chroma,
                 out_u,
                 Some(&mut *out_v),
+                None,
                 None,
             );
         };
@@ -668,6 +697,8 @@ fn ceil_fast(x: f32) -> f32 {
 /// A span's depth and texture coordinates as affine functions of the pixel's offset k
 /// along it: (value at k = 0, step per pixel).
 struct DepthSpan {
+    /// The offset k of the first pixel visited (a row clipped at its start).
+    start: usize,
     z: (f32, f32),
     u: (f32, f32),
     v: (f32, f32),
@@ -685,7 +716,7 @@ impl DepthSpan {
         mut put: impl FnMut(usize, f32, f32),
     ) {
         for (k, d) in depth_row.iter_mut().enumerate() {
-            let t = k as f32;
+            let t = (self.start + k) as f32;
             let z = self.z.0 + t * self.z.1;
             if !(z < *d) {
                 continue;
@@ -712,6 +743,7 @@ fn raster(
     plane: &mut Plane,
     mut plane2: Option<&mut Plane>,
     mut mask: Option<&mut Mask>,
+    clip: Option<[usize; 4]>,
 ) {
     let [a, b, c] = *tri;
     let (w, h) = (plane.width, plane.height);
@@ -731,8 +763,16 @@ fn raster(
         Fill::Cubic(..) | Fill::Flat(..) => false,
     };
     scan_spans(corners, w, h, |span| {
+        let (first, last) = match clip {
+            Some([_, y0, _, y1]) if span.y < y0 || span.y > y1 => return,
+            Some([x0, _, x1, _]) => (span.first.max(x0), span.last.min(x1)),
+            None => (span.first, span.last),
+        };
+        if first > last {
+            return;
+        }
         let start = span.y * w;
-        let range = start + span.first..start + span.last + 1;
+        let range = start + first..start + last + 1;
         let (Some(depth_row), Some(out_row)) = (
             depth.get_mut(range.clone()),
             plane.data.get_mut(range.clone()),
@@ -758,6 +798,7 @@ fn raster(
         let (u0, ux) = affine(a.sx, dub, duc);
         let (v0, vx) = affine(a.sy, dvb, dvc);
         let depth_span = DepthSpan {
+            start: first - span.first,
             z: (z0, zx),
             u: (u0, ux),
             v: (v0, vx),

@@ -59,11 +59,41 @@ impl BitModel {
 
     /// The information content of coding `bit` with this model, in bits.
     pub fn cost(&self, bit: bool) -> f64 {
+        // The rate controller prices every candidate coding bit by bit: a table of the
+        // few count pairs a model can hold saves the logarithm (the same values).
+        let (c0, c1) = (self.c0 as usize, self.c1 as usize);
+        if c0 < COST_TABLE_SIDE && c1 < COST_TABLE_SIDE {
+            let table = COST_TABLE.get_or_init(|| {
+                (0..COST_TABLE_SIDE * COST_TABLE_SIDE)
+                    .map(|i| {
+                        let model = BitModel {
+                            c0: (i / COST_TABLE_SIDE) as u16,
+                            c1: (i % COST_TABLE_SIDE) as u16,
+                        };
+                        [model.computed_cost(false), model.computed_cost(true)]
+                    })
+                    .collect()
+            });
+            if let Some(costs) = table.get(c0 * COST_TABLE_SIDE + c1) {
+                return costs[bit as usize];
+            }
+        }
+        self.computed_cost(bit)
+    }
+
+    fn computed_cost(&self, bit: bool) -> f64 {
         let p0 = self.p0() as f64 / (1u32 << PROB_BITS) as f64;
         let p = if bit { 1.0 - p0 } else { p0 };
         -p.log2()
     }
 }
+
+/// Counts below this (both) are priced from [`COST_TABLE`]: an adapted model's counts
+/// stay at most `LIMIT` + 2.
+const COST_TABLE_SIDE: usize = BitModel::LIMIT as usize + 3;
+
+/// Per count pair (c0, c1), the cost of a 0 and of a 1.
+static COST_TABLE: std::sync::OnceLock<Vec<[f64; 2]>> = std::sync::OnceLock::new();
 
 /// Cost in bits of a raw (p = ½) bit.
 pub const RAW_BIT_COST: f64 = 1.0;
@@ -262,6 +292,22 @@ impl<'a> Decoder<'a> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn tabled_costs_are_the_computed_ones_bit_for_bit() {
+        for c0 in 0..COST_TABLE_SIDE as u16 + 5 {
+            for c1 in 0..COST_TABLE_SIDE as u16 + 5 {
+                let model = BitModel { c0, c1 };
+                for bit in [false, true] {
+                    assert_eq!(
+                        model.cost(bit).to_bits(),
+                        model.computed_cost(bit).to_bits(),
+                        "({c0}, {c1}) {bit}"
+                    );
+                }
+            }
+        }
+    }
 
     fn round_trip(bits: &[(bool, u8)]) {
         let mut models = [BitModel::default(); 4];

@@ -120,8 +120,11 @@ impl Default for DenseOptions {
             // are unchanged (sparse steps at every stride kept them within their targets:
             // the point-sampled roll error 0.008° → 0.022°, its lid 0.026 → 0.028, against
             // 0.03). One sparse iteration saved half as much; sparse steps at CIF (stride
-            // 3 → 6) cost akiyo 0.44 dB at 1000 bit/s.
-            sparse_iterations_fine: 2,
+            // 3 → 6) cost akiyo 0.44 dB at 1000 bit/s. Three of four (only the last step
+            // full, with the eye boxes): 0.87 of the encode time again; without patches
+            // the QCIF sequences at 1000-2000 bit/s within 0.02 dB, at 300 bit/s −0.05 to
+            // +0.13; with patches (five texture shares, mean) −0.03 to +0.07.
+            sparse_iterations_fine: 3,
             max_samples: 3000,
             max_coarse_samples: 600,
             coarse_stop_motion: 0.2,

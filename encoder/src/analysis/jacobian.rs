@@ -203,6 +203,10 @@ impl ProjectedJacobians {
             put(5, DVec3::Z);
             for (k, channel) in basis.channels.iter().enumerate() {
                 let (vectors, sign) = channel.vectors(channel.value(state));
+                // A unit that does not move this vertex keeps its zero columns.
+                if vectors[v] == DVec3::ZERO {
+                    continue;
+                }
                 // Eq. (24): the animation vector turns with the head.
                 put(6 + k, sign * pose.scale * (rotation * vectors[v]));
             }

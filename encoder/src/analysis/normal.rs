@@ -176,6 +176,11 @@ impl NormalEquations {
             let (cj, ci) = combined[v * 2 * n..(v + 1) * 2 * n].split_at(n);
             for p in 0..n {
                 let (a, b) = (rj[p], ri[p]);
+                // A unit that does not move this vertex has a zero column here: its
+                // row adds nothing (most vertices move with 1-3 of the units).
+                if a == 0.0 && b == 0.0 {
+                    continue;
+                }
                 let hessian_row = &mut self.hessian[p * np + p..p * np + n];
                 for ((h, &c_j), &c_i) in hessian_row.iter_mut().zip(&cj[p..]).zip(&ci[p..]) {
                     *h += a * c_j + b * c_i;
