@@ -715,8 +715,10 @@ impl DepthSpan {
         mut mask_row: Option<&mut [u8]>,
         mut put: impl FnMut(usize, f32, f32),
     ) {
+        // The column offset counted in f32 (exact below 2²⁴), from the row's first pixel.
+        let mut t = self.start as f32 - 1.0;
         for (k, d) in depth_row.iter_mut().enumerate() {
-            let t = (self.start + k) as f32;
+            t += 1.0;
             let z = self.z.0 + t * self.z.1;
             if !(z < *d) {
                 continue;
