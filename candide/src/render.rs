@@ -152,8 +152,9 @@ impl Renderer {
     /// that reach into the region, each clipped to it. Inside it the luma is exactly that
     /// of a whole render (a pixel is only ever drawn by triangles that cover it, each of
     /// them reaches into the region, and a clipped row steps its values from the same
-    /// first pixel): for a look at the face's box at a fraction of the cost. None: whole
-    /// frames again.
+    /// first pixel): for a look at the face's box at a fraction of the cost. A mask, if
+    /// asked for, is then meaningful only inside the region too. None: whole frames
+    /// again.
     pub fn set_luma_region(&mut self, region: Option<[usize; 4]>) {
         self.luma_region = region;
     }
@@ -257,7 +258,7 @@ impl Renderer {
             Some([x0, y0, x1, y1]) => {
                 for row in self
                     .depth_luma
-                    .chunks_exact_mut(w)
+                    .chunks_exact_mut(w.max(1))
                     .take(y1.saturating_add(1))
                     .skip(y0)
                 {
@@ -694,8 +695,9 @@ fn ceil_fast(x: f32) -> f32 {
     }
 }
 
-/// A span's depth and texture coordinates as affine functions of the pixel's offset k
-/// along it: (value at k = 0, step per pixel).
+/// A span's depth and texture coordinates as affine functions of the pixel's offset t
+/// from the span's first pixel: (value at t = 0, step per pixel). The pixels visited
+/// may start later (a row clipped at its start): the k-th of them is at t = start + k.
 struct DepthSpan {
     /// The offset k of the first pixel visited (a row clipped at its start).
     start: usize,
@@ -705,8 +707,8 @@ struct DepthSpan {
 }
 
 impl DepthSpan {
-    /// Calls `put(k, u, v)` for each pixel nearer than the depth buffer, updating it
-    /// and marking the pixel in `mask_row`.
+    /// Calls `put(k, u, v)` for each pixel nearer than the depth buffer (k indexes
+    /// `depth_row`, the visited pixels), updating it and marking the pixel in `mask_row`.
     #[inline(always)]
     #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN depth must fail the depth test
     fn visit(

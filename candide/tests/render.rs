@@ -257,6 +257,25 @@ fn a_luma_region_render_is_the_whole_render_inside_the_region() {
     }
 }
 
+/// An empty frame is drawn without a panic, with a luma region as without.
+#[test]
+fn an_empty_frame_is_drawn_with_or_without_a_luma_region() {
+    let (model, camera, base) = setup(176, 144);
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let source = face.project_positions(&camera, &base).unwrap();
+    let target = face.project_state(&camera, &base).unwrap();
+    let mut renderer = Renderer::new(&model, 0, 0, ChromaSiting::Center);
+    let reference = Frame::filled(0, 0, 0, 128, 128);
+    for region in [None, Some([0, 0, 10, 10])] {
+        renderer.set_luma_region(region);
+        let mut out = reference.clone();
+        renderer
+            .render(&reference, &source, &target, &mut out, None)
+            .unwrap();
+        assert_eq!(out, reference);
+    }
+}
+
 /// The right eye of a skin-coloured reference (200) painted dark between its lids (30)
 /// and with a dark row of lashes (60) between the lid's crease (19) and margin (21);
 /// rendered shut (eyes closed = 1) with the closing lids on or off.

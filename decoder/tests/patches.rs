@@ -212,6 +212,12 @@ fn an_older_decoder_skips_patches_and_switches() {
     let plain = decode_bytes(&without, 4096);
     let new = decode_bytes(&encoded.bytes, 4096);
     assert!(old.fatal.is_none(), "{:?}", old.fatal);
+    // Skipped as unknown, not read as damage: the only notices are the unknown codec's.
+    for notice in &old.notices {
+        if let Notice::Damaged(what) = notice {
+            assert!(what.contains("unknown texture codec 99"), "{what}");
+        }
+    }
     assert_eq!(old.frames.len(), 360);
     assert!(old.frames == plain.frames, "skipping changed the frames");
     assert!(old.frames != new.frames, "the patches changed nothing");

@@ -94,6 +94,21 @@ pub struct StreamReader {
     /// offset; and how far offsets were examined.
     candidates: Vec<(usize, usize)>,
     scanned: usize,
+    /// The earliest offset the look-ahead found a whole intact packet at (relative to
+    /// `pos`), though not one followed by another: where reading resumes once a chain
+    /// shows the waiting packet false, so a good packet between two damaged places is
+    /// kept.
+    single: Option<usize>,
+}
+
+/// What starts at an offset, for the look-ahead.
+enum Chain {
+    /// No intact packet.
+    None,
+    /// An intact packet, not followed by another.
+    Single,
+    /// Two intact packets in a row.
+    Two,
 }
 
 /// Most look-ahead offsets kept waiting for bytes at once.
@@ -127,6 +142,7 @@ impl StreamReader {
             packets: 0,
             candidates: Vec::new(),
             scanned: 0,
+            single: None,
         }
     }
 
@@ -206,6 +222,10 @@ impl StreamReader {
             *ready = ready.saturating_sub(n);
         }
         self.scanned = self.scanned.saturating_sub(n);
+        self.single = self
+            .single
+            .and_then(|s| s.checked_sub(n))
+            .filter(|&s| s > 0);
     }
 
     /// Skips the bytes up to index `found` (relative to the first unconsumed byte).
@@ -227,22 +247,53 @@ impl StreamReader {
     }
 
     /// Whether a valid packet starts at `at` (relative to `pos`) and is followed by
-    /// another: `Ok(true)` yes, `Ok(false)` no, `Err(n)` not enough bytes to tell until
-    /// the pending bytes reach index `n`.
-    fn chain_at(&self, at: usize) -> Result<bool, usize> {
+    /// another, or `Err(n)`: not enough bytes to tell until the pending bytes reach
+    /// index `n`.
+    fn chain_at(&self, at: usize) -> Result<Chain, usize> {
         let rest = self.pending().get(at..).unwrap_or(&[]);
         match frame_packet(rest, &self.limits) {
-            Err(_) => Ok(false),
+            Err(_) => Ok(Chain::None),
             Ok(Framed::NeedMore { needed }) => Err(at + needed),
             // An intact packet with a payload this reader cannot parse still ends where
             // its length says: a boundary as good as a parsed one.
             Ok(Framed::Packet(_, used) | Framed::Malformed(_, used)) => {
                 match frame_packet(rest.get(used..).unwrap_or(&[]), &self.limits) {
-                    Err(_) => Ok(false),
+                    Err(_) => Ok(Chain::Single),
                     Ok(Framed::NeedMore { needed }) => Err(at + used + needed),
-                    Ok(Framed::Packet(..) | Framed::Malformed(..)) => Ok(true),
+                    Ok(Framed::Packet(..) | Framed::Malformed(..)) => Ok(Chain::Two),
                 }
             }
+        }
+    }
+
+    /// Where reading resumes once a chain of two packets at `found` shows the waiting
+    /// packet false: at the earliest intact packet before the chain (one with damage
+    /// after it, or one whose follower still waits for bytes), else at the chain.
+    fn resume_before(&self, found: usize) -> usize {
+        let waiting = self
+            .candidates
+            .iter()
+            .map(|&(c, _)| c)
+            .take_while(|&c| c < found)
+            .find(|&c| {
+                let rest = self.pending().get(c..).unwrap_or(&[]);
+                matches!(
+                    frame_packet(rest, &self.limits),
+                    Ok(Framed::Packet(..) | Framed::Malformed(..))
+                )
+            });
+        [self.single, waiting]
+            .into_iter()
+            .flatten()
+            .filter(|&s| s < found)
+            .min()
+            .unwrap_or(found)
+    }
+
+    /// Notes an intact packet at `at` that no second one follows.
+    fn note_single(&mut self, at: usize) {
+        if self.single.is_none_or(|s| at < s) {
+            self.single = Some(at);
         }
     }
 
@@ -262,11 +313,14 @@ impl StreamReader {
                 continue;
             }
             match self.chain_at(c) {
-                Ok(true) => {
+                Ok(Chain::Two) => {
                     found = Some(c);
                     break;
                 }
-                Ok(false) => {
+                Ok(chain) => {
+                    if matches!(chain, Chain::Single) {
+                        self.note_single(c);
+                    }
                     self.candidates.remove(i);
                 }
                 Err(ready) => {
@@ -282,8 +336,9 @@ impl StreamReader {
         let mut at = self.scanned.max(1);
         while at < end {
             match self.chain_at(at) {
-                Ok(true) => return Some(at),
-                Ok(false) => {}
+                Ok(Chain::Two) => return Some(at),
+                Ok(Chain::Single) => self.note_single(at),
+                Ok(Chain::None) => {}
                 Err(ready) => {
                     if self.candidates.len() >= MAX_CANDIDATES {
                         break;
@@ -392,6 +447,7 @@ impl StreamReader {
                         // the decoder. Look ahead for two valid packets in a row.
                         match self.look_ahead() {
                             Some(found) => {
+                                let found = self.resume_before(found);
                                 self.skip_to(
                                     found,
                                     ProtocolError::invalid(

@@ -552,6 +552,33 @@ fn a_malformed_payload_costs_only_its_own_packet() {
     .to_bytes()
     .unwrap();
     assert!(decode_packet(&bad).is_err());
+    only_the_damaged_bytes_are_lost(&bad);
+}
+
+/// The same with damage the check catches: every single bit of a packet flipped in turn
+/// (a false length inside the damage waits for bytes; the look-ahead's chain of two
+/// packets then shows it false, and the good packet before the chain is read too).
+#[test]
+fn a_good_packet_between_two_damaged_ones_is_kept() {
+    let packet = Packet::MouthInterior {
+        frame_index: 300,
+        colour: [97, 112, 163],
+    }
+    .to_bytes()
+    .unwrap();
+    for bit in 0..packet.len() * 8 {
+        let mut bad = packet.clone();
+        bad[bit / 8] ^= 1 << (bit % 8);
+        if decode_packet(&bad).is_ok() {
+            continue;
+        }
+        only_the_damaged_bytes_are_lost(&bad);
+    }
+}
+
+/// good 0, `bad`, good 1, `bad`, good 2, good 3 at several chunkings: the four good
+/// packets come through, and each damaged place is one report of exactly its bytes.
+fn only_the_damaged_bytes_are_lost(bad: &[u8]) {
     let good: Vec<Packet> = (0..4)
         .map(|k| Packet::Tracking {
             frame_index: 100 + k,
@@ -564,7 +591,7 @@ fn a_malformed_payload_costs_only_its_own_packet() {
     for (k, p) in good.iter().enumerate().skip(1) {
         if k < 3 {
             bad_at.push(bytes.len() as u64);
-            bytes.extend(&bad);
+            bytes.extend(bad);
         }
         bytes.extend(p.to_bytes().unwrap());
     }
