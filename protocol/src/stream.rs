@@ -94,21 +94,10 @@ pub struct StreamReader {
     /// offset; and how far offsets were examined.
     candidates: Vec<(usize, usize)>,
     scanned: usize,
-    /// The earliest offset the look-ahead found a whole intact packet at (relative to
-    /// `pos`), though not one followed by another: where reading resumes once a chain
-    /// shows the waiting packet false, so a good packet between two damaged places is
-    /// kept.
+    /// The earliest offset (relative to `pos`) where the look-ahead found a whole intact
+    /// packet, whatever follows it: where reading resumes once a chain shows the waiting
+    /// packet false, so a good packet between two damaged places is kept.
     single: Option<usize>,
-}
-
-/// What starts at an offset, for the look-ahead.
-enum Chain {
-    /// No intact packet.
-    None,
-    /// An intact packet, not followed by another.
-    Single,
-    /// Two intact packets in a row.
-    Two,
 }
 
 /// Most look-ahead offsets kept waiting for bytes at once.
@@ -247,53 +236,25 @@ impl StreamReader {
     }
 
     /// Whether a valid packet starts at `at` (relative to `pos`) and is followed by
-    /// another, or `Err(n)`: not enough bytes to tell until the pending bytes reach
-    /// index `n`.
-    fn chain_at(&self, at: usize) -> Result<Chain, usize> {
+    /// another: `Ok(true)` yes, `Ok(false)` no, `Err(n)` not enough bytes to tell until
+    /// the pending bytes reach index `n`. An intact first packet is noted in `single`.
+    fn chain_at(&mut self, at: usize) -> Result<bool, usize> {
         let rest = self.pending().get(at..).unwrap_or(&[]);
-        match frame_packet(rest, &self.limits) {
-            Err(_) => Ok(Chain::None),
-            Ok(Framed::NeedMore { needed }) => Err(at + needed),
+        let used = match frame_packet(rest, &self.limits) {
+            Err(_) => return Ok(false),
+            Ok(Framed::NeedMore { needed }) => return Err(at + needed),
             // An intact packet with a payload this reader cannot parse still ends where
             // its length says: a boundary as good as a parsed one.
-            Ok(Framed::Packet(_, used) | Framed::Malformed(_, used)) => {
-                match frame_packet(rest.get(used..).unwrap_or(&[]), &self.limits) {
-                    Err(_) => Ok(Chain::Single),
-                    Ok(Framed::NeedMore { needed }) => Err(at + used + needed),
-                    Ok(Framed::Packet(..) | Framed::Malformed(..)) => Ok(Chain::Two),
-                }
-            }
-        }
-    }
-
-    /// Where reading resumes once a chain of two packets at `found` shows the waiting
-    /// packet false: at the earliest intact packet before the chain (one with damage
-    /// after it, or one whose follower still waits for bytes), else at the chain.
-    fn resume_before(&self, found: usize) -> usize {
-        let waiting = self
-            .candidates
-            .iter()
-            .map(|&(c, _)| c)
-            .take_while(|&c| c < found)
-            .find(|&c| {
-                let rest = self.pending().get(c..).unwrap_or(&[]);
-                matches!(
-                    frame_packet(rest, &self.limits),
-                    Ok(Framed::Packet(..) | Framed::Malformed(..))
-                )
-            });
-        [self.single, waiting]
-            .into_iter()
-            .flatten()
-            .filter(|&s| s < found)
-            .min()
-            .unwrap_or(found)
-    }
-
-    /// Notes an intact packet at `at` that no second one follows.
-    fn note_single(&mut self, at: usize) {
+            Ok(Framed::Packet(_, used) | Framed::Malformed(_, used)) => used,
+        };
+        let second = frame_packet(rest.get(used..).unwrap_or(&[]), &self.limits);
         if self.single.is_none_or(|s| at < s) {
             self.single = Some(at);
+        }
+        match second {
+            Err(_) => Ok(false),
+            Ok(Framed::NeedMore { needed }) => Err(at + used + needed),
+            Ok(Framed::Packet(..) | Framed::Malformed(..)) => Ok(true),
         }
     }
 
@@ -313,14 +274,11 @@ impl StreamReader {
                 continue;
             }
             match self.chain_at(c) {
-                Ok(Chain::Two) => {
+                Ok(true) => {
                     found = Some(c);
                     break;
                 }
-                Ok(chain) => {
-                    if matches!(chain, Chain::Single) {
-                        self.note_single(c);
-                    }
+                Ok(false) => {
                     self.candidates.remove(i);
                 }
                 Err(ready) => {
@@ -336,9 +294,8 @@ impl StreamReader {
         let mut at = self.scanned.max(1);
         while at < end {
             match self.chain_at(at) {
-                Ok(Chain::Two) => return Some(at),
-                Ok(Chain::Single) => self.note_single(at),
-                Ok(Chain::None) => {}
+                Ok(true) => return Some(at),
+                Ok(false) => {}
                 Err(ready) => {
                     if self.candidates.len() >= MAX_CANDIDATES {
                         break;
@@ -447,7 +404,9 @@ impl StreamReader {
                         // the decoder. Look ahead for two valid packets in a row.
                         match self.look_ahead() {
                             Some(found) => {
-                                let found = self.resume_before(found);
+                                // The chain shows the waiting packet false: reading
+                                // resumes at the earliest intact packet before it.
+                                let found = self.single.map_or(found, |s| s.min(found));
                                 self.skip_to(
                                     found,
                                     ProtocolError::invalid(
