@@ -46,11 +46,30 @@ pub struct FaceTracker {
 }
 
 impl FaceTracker {
-    /// Loads both networks (once; this takes a noticeable fraction of a second).
+    /// Loads both networks (once; tract's optimisation of each takes tens of ms).
+    /// The mesh loads on a second thread beside the detector: the start-up's wall time
+    /// is that of the larger one (measured: 64 → 40 ms at the start of an encode),
+    /// the CPU time the same. Where no thread can be started, one after the other.
     pub fn new(options: TrackerOptions) -> Result<FaceTracker> {
+        let (detector, mesh) = std::thread::scope(|scope| {
+            let mesh = std::thread::Builder::new()
+                .name("facemesh-load".into())
+                .spawn_scoped(scope, FaceMesh::new);
+            let detector = FaceDetector::new();
+            let mesh = match mesh {
+                Ok(handle) => handle.join().unwrap_or_else(|_| {
+                    Err(crate::FaceMeshError::Model {
+                        model: "face mesh",
+                        message: "its loading thread panicked".into(),
+                    })
+                }),
+                Err(_) => FaceMesh::new(),
+            };
+            (detector, mesh)
+        });
         Ok(FaceTracker {
-            detector: FaceDetector::new()?,
-            mesh: FaceMesh::new()?,
+            detector: detector?,
+            mesh: mesh?,
             options,
             roi: None,
         })

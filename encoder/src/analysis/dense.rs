@@ -277,7 +277,12 @@ impl DenseEstimator {
             levels.push(level);
         }
         let state = setup.calibration.clone();
-        let mesh = MeshNormalEquations::new(&setup.model.faces, basis.shaped.len());
+        let mut mesh = MeshNormalEquations::new(&setup.model.faces, basis.shaped.len());
+        mesh.set_columns(
+            (0..basis.shaped.len())
+                .map(|v| basis.columns_moving(v))
+                .collect(),
+        );
         let boxed_positions: Vec<usize> = options
             .fine_units
             .iter()

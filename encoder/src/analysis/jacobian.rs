@@ -68,6 +68,11 @@ pub use candide::ANTAGONISTIC_PAIRS as ANTAGONISTS;
 pub struct VertexBasis {
     pub shaped: Vec<DVec3>,
     pub channels: Vec<Channel>,
+    /// Per vertex, the channels that can move it (either sign), as
+    /// `moving[moving_start[v]..moving_start[v + 1]]`: most vertices move with 1-3 of
+    /// the channels, and the others' Jacobian columns are zero.
+    moving: Vec<u16>,
+    moving_start: Vec<u32>,
 }
 
 impl VertexBasis {
@@ -121,7 +126,40 @@ impl VertexBasis {
                 bounds,
             });
         }
-        Ok(VertexBasis { shaped, channels })
+        let mut moving = Vec::new();
+        let mut moving_start = vec![0u32];
+        for v in 0..n {
+            for (k, channel) in channels.iter().enumerate() {
+                let moves = |vectors: &[DVec3]| vectors.get(v).is_some_and(|d| *d != DVec3::ZERO);
+                if moves(&channel.positive_vectors) || moves(&channel.negative_vectors) {
+                    moving.push(k as u16);
+                }
+            }
+            moving_start.push(moving.len() as u32);
+        }
+        Ok(VertexBasis {
+            shaped,
+            channels,
+            moving,
+            moving_start,
+        })
+    }
+
+    /// The channels that can move vertex `v` (none for a vertex out of range).
+    #[inline(always)]
+    pub fn channels_moving(&self, v: usize) -> &[u16] {
+        match (self.moving_start.get(v), self.moving_start.get(v + 1)) {
+            (Some(&a), Some(&b)) => self.moving.get(a as usize..b as usize).unwrap_or(&[]),
+            _ => &[],
+        }
+    }
+
+    /// The parameter columns (pose, then 6 + channel) that can be non-zero in vertex
+    /// `v`'s Jacobian rows (ascending).
+    pub fn columns_moving(&self, v: usize) -> Vec<u8> {
+        (0..6)
+            .chain(self.channels_moving(v).iter().map(|&k| 6 + k as u8))
+            .collect()
     }
 
     /// Number of parameters: 6 pose + the estimated channels.
@@ -174,6 +212,12 @@ impl ProjectedJacobians {
         let rotation = pose.rotation_matrix();
         let dr = rotation_derivatives(pose.rotation);
         let count = animated.len();
+        // Each channel's vectors at its current value's sign (once, not per vertex).
+        let channel_vectors: Vec<(&[DVec3], f64)> = basis
+            .channels
+            .iter()
+            .map(|channel| channel.vectors(channel.value(state)))
+            .collect();
         self.positions.clear();
         self.depths.clear();
         self.rows.clear();
@@ -201,14 +245,18 @@ impl ProjectedJacobians {
             put(3, DVec3::X);
             put(4, DVec3::Y);
             put(5, DVec3::Z);
-            for (k, channel) in basis.channels.iter().enumerate() {
-                let (vectors, sign) = channel.vectors(channel.value(state));
-                // A unit that does not move this vertex keeps its zero columns.
-                if vectors[v] == DVec3::ZERO {
+            // A unit that does not move this vertex keeps its zero columns.
+            for &k in basis.channels_moving(v) {
+                let k = k as usize;
+                let Some(&(vectors, sign)) = channel_vectors.get(k) else {
                     continue;
-                }
+                };
+                // (The other sign's unit may be the one that moves it.)
+                let Some(&d) = vectors.get(v).filter(|d| **d != DVec3::ZERO) else {
+                    continue;
+                };
                 // Eq. (24): the animation vector turns with the head.
-                put(6 + k, sign * pose.scale * (rotation * vectors[v]));
+                put(6 + k, sign * pose.scale * (rotation * d));
             }
         }
         self.scratch = animated;

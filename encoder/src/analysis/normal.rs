@@ -128,7 +128,8 @@ impl NormalEquations {
             let r = &rows[v * 2 * n..(v + 1) * 2 * n];
             r.split_at(n)
         };
-        // C_v = Σ_v' B_vv'·R_v' (2 × n per vertex), then JᵀWJ = Σ_v R_vᵀ·C_v.
+        // C_v = Σ_v' B_vv'·R_v' (2 × n per vertex), then JᵀWJ = Σ_v R_vᵀ·C_v; each
+        // product over the columns that can be non-zero in R_v' (the others add zeros).
         let mut combined = std::mem::take(&mut self.scratch);
         combined.clear();
         combined.resize(vertices * 2 * n, 0.0);
@@ -139,7 +140,8 @@ impl NormalEquations {
             let [xx, xy, yy] = mesh.vertices[v].block;
             let (rj, ri) = row(v);
             let (cj, ci) = combined[v * 2 * n..(v + 1) * 2 * n].split_at_mut(n);
-            for k in 0..n {
+            for &k in mesh.columns(v) {
+                let k = k as usize;
                 cj[k] += xx * rj[k] + xy * ri[k];
                 ci[k] += xy * rj[k] + yy * ri[k];
             }
@@ -156,13 +158,15 @@ impl NormalEquations {
             let ((lj, li), (hj, hi_row)) = (row(lo), row(hi));
             {
                 let (cj, ci) = combined[lo * 2 * n..(lo + 1) * 2 * n].split_at_mut(n);
-                for k in 0..n {
+                for &k in mesh.columns(hi) {
+                    let k = k as usize;
                     cj[k] += xx * hj[k] + xy * hi_row[k];
                     ci[k] += yx * hj[k] + yy * hi_row[k];
                 }
             }
             let (cj, ci) = combined[hi * 2 * n..(hi + 1) * 2 * n].split_at_mut(n);
-            for k in 0..n {
+            for &k in mesh.columns(lo) {
+                let k = k as usize;
                 cj[k] += xx * lj[k] + yx * li[k];
                 ci[k] += xy * lj[k] + yy * li[k];
             }
@@ -174,10 +178,13 @@ impl NormalEquations {
             }
             let (rj, ri) = row(v);
             let (cj, ci) = combined[v * 2 * n..(v + 1) * 2 * n].split_at(n);
-            for p in 0..n {
+            let [xg, xb, yg, yb] = sums.photometric;
+            let [gx, gy] = sums.gradient;
+            for &p in mesh.columns(v) {
+                let p = p as usize;
                 let (a, b) = (rj[p], ri[p]);
-                // A unit that does not move this vertex has a zero column here: its
-                // row adds nothing (most vertices move with 1-3 of the units).
+                // A unit that does not move this vertex at its current sign has a zero
+                // column here too.
                 if a == 0.0 && b == 0.0 {
                     continue;
                 }
@@ -185,13 +192,9 @@ impl NormalEquations {
                 for ((h, &c_j), &c_i) in hessian_row.iter_mut().zip(&cj[p..]).zip(&ci[p..]) {
                     *h += a * c_j + b * c_i;
                 }
-            }
-            let [xg, xb, yg, yb] = sums.photometric;
-            let [gx, gy] = sums.gradient;
-            for p in 0..n {
-                self.hessian[p * np + n] += rj[p] * xg + ri[p] * yg;
-                self.hessian[p * np + n + 1] += rj[p] * xb + ri[p] * yb;
-                self.gradient[p] += rj[p] * gx + ri[p] * gy;
+                self.hessian[p * np + n] += a * xg + b * yg;
+                self.hessian[p * np + n + 1] += a * xb + b * yb;
+                self.gradient[p] += a * gx + b * gy;
             }
         }
         let [gg, gb, bb] = mesh.photometric;
@@ -223,6 +226,13 @@ pub(super) struct MeshNormalEquations {
     photometric: [f32; 3],
     photometric_gradient: [f32; 2],
     used: usize,
+    /// Per vertex, the parameter columns its Jacobian rows can have non-zero, as
+    /// `column_list[column_start[v]..column_start[v + 1]]` (ascending; all n without a
+    /// pattern, see [`Self::set_columns`]).
+    column_list: Vec<u8>,
+    column_start: Vec<u32>,
+    /// The pattern given, per vertex; empty: every column.
+    pattern: Vec<Vec<u8>>,
 }
 
 /// One vertex's sums over the rows that touch it.
@@ -270,10 +280,43 @@ impl MeshNormalEquations {
             photometric: [0.0; 3],
             photometric_gradient: [0.0; 2],
             used: 0,
+            column_list: Vec::new(),
+            column_start: Vec::new(),
+            pattern: Vec::new(),
+        }
+    }
+
+    /// The columns each vertex's Jacobian rows can have non-zero (ascending, below the
+    /// n of [`Self::reset`]); [`NormalEquations::absorb`] skips the others.
+    pub(super) fn set_columns(&mut self, per_vertex: Vec<Vec<u8>>) {
+        self.pattern = per_vertex;
+        self.n = 0; // rebuilt at the next reset
+    }
+
+    #[inline(always)]
+    fn columns(&self, v: usize) -> &[u8] {
+        match (self.column_start.get(v), self.column_start.get(v + 1)) {
+            (Some(&a), Some(&b)) => self.column_list.get(a as usize..b as usize).unwrap_or(&[]),
+            _ => &[],
         }
     }
 
     pub(super) fn reset(&mut self, n: usize) {
+        if n != self.n || self.column_start.len() != self.vertices.len() + 1 {
+            self.column_list.clear();
+            self.column_start.clear();
+            self.column_start.push(0);
+            for v in 0..self.vertices.len() {
+                match self.pattern.get(v) {
+                    Some(columns) => self
+                        .column_list
+                        .extend(columns.iter().filter(|&&c| (c as usize) < n)),
+                    None if self.pattern.is_empty() => self.column_list.extend(0..n as u8),
+                    None => {}
+                }
+                self.column_start.push(self.column_list.len() as u32);
+            }
+        }
         self.n = n;
         self.vertices.fill(VertexSums::default());
         self.edge_blocks.fill([0.0; 4]);
@@ -398,58 +441,87 @@ mod tests {
         }
     }
 
-    /// The mesh accumulation gives the same system as the same rows added one by one.
+    /// The mesh accumulation gives the same system as the same rows added one by one,
+    /// with every column assembled or only those a pattern says can be non-zero.
     #[test]
     fn mesh_blocks_assemble_to_the_row_by_row_system() {
         // Two triangles sharing the edge (1, 2), and one apart; 6 vertices.
         let faces: Vec<[u16; 3]> = vec![[0, 1, 2], [2, 1, 3], [5, 4, 3]];
         let n = 9;
-        let mut next = values(7);
-        let rows: Vec<f32> = (0..6 * 2 * n).map(|_| next()).collect();
-        let mut mesh = MeshNormalEquations::new(&faces, 6);
-        mesh.reset(n);
-        let mut plain = NormalEquations::default();
-        plain.reset(n + 2);
-        let mut jrow = vec![0f32; n + 2];
-        for i in 0..300 {
-            let t = i % faces.len();
-            let corners = faces[t].map(|v| v as usize);
-            let (b, c) = (next().abs() * 0.5, next().abs() * 0.5);
-            let weights = [1.0 - b - c, b, c];
-            let gradient = [next() * 20.0, next() * 20.0];
-            let photometric = [next() * 100.0, -1.0];
-            let (residual, weight) = (next() * 10.0, next().abs());
-            mesh.add(t, corners, weights, gradient, photometric, residual, weight);
-            for k in 0..n {
-                jrow[k] = (0..3)
-                    .map(|c| {
-                        let r = &rows[corners[c] * 2 * n..(corners[c] + 1) * 2 * n];
-                        weights[c] * (gradient[0] * r[k] + gradient[1] * r[n + k])
-                    })
-                    .sum();
+        // Vertex v moves with the pose (0..6) and the units 6 + (v % 3) and 8 (v even).
+        let pattern: Vec<Vec<u8>> = (0..6u8)
+            .map(|v| {
+                let mut columns: Vec<u8> = (0..6).chain([6 + v % 3]).collect();
+                if v % 2 == 0 && v % 3 != 2 {
+                    columns.push(8);
+                }
+                columns
+            })
+            .collect();
+        for sparse in [false, true] {
+            let mut next = values(7);
+            let mut rows: Vec<f32> = (0..6 * 2 * n).map(|_| next()).collect();
+            if sparse {
+                for (v, columns) in pattern.iter().enumerate() {
+                    for k in (0..n).filter(|&k| !columns.contains(&(k as u8))) {
+                        rows[v * 2 * n + k] = 0.0;
+                        rows[v * 2 * n + n + k] = 0.0;
+                    }
+                }
             }
-            jrow[n] = photometric[0];
-            jrow[n + 1] = photometric[1];
-            plain.add(&jrow, residual, weight);
-        }
-        plain.flush();
-        let mut assembled = NormalEquations::default();
-        assembled.reset(n + 2);
-        assembled.absorb(&mesh, &rows);
-        assert_eq!(assembled.used, plain.used);
-        for p in 0..n + 2 {
-            let (a, b) = (assembled.gradient[p], plain.gradient[p]);
-            assert!(
-                (a - b).abs() < 1e-3 * (1.0 + b.abs()),
-                "gradient {p}: {a} vs {b}"
-            );
-            for q in p..n + 2 {
-                let (a, b) = (assembled.hessian_at(p, q), plain.hessian_at(p, q));
+            let mut mesh = MeshNormalEquations::new(&faces, 6);
+            if sparse {
+                mesh.set_columns(pattern.clone());
+            }
+            mesh.reset(n);
+            let mut plain = NormalEquations::default();
+            plain.reset(n + 2);
+            let mut jrow = vec![0f32; n + 2];
+            for i in 0..300 {
+                let t = i % faces.len();
+                let corners = faces[t].map(|v| v as usize);
+                let (b, c) = (next().abs() * 0.5, next().abs() * 0.5);
+                let weights = [1.0 - b - c, b, c];
+                let gradient = [next() * 20.0, next() * 20.0];
+                let photometric = [next() * 100.0, -1.0];
+                let (residual, weight) = (next() * 10.0, next().abs());
+                mesh.add(t, corners, weights, gradient, photometric, residual, weight);
+                for k in 0..n {
+                    jrow[k] = (0..3)
+                        .map(|c| {
+                            let r = &rows[corners[c] * 2 * n..(corners[c] + 1) * 2 * n];
+                            weights[c] * (gradient[0] * r[k] + gradient[1] * r[n + k])
+                        })
+                        .sum();
+                }
+                jrow[n] = photometric[0];
+                jrow[n + 1] = photometric[1];
+                plain.add(&jrow, residual, weight);
+            }
+            plain.flush();
+            let mut assembled = NormalEquations::default();
+            assembled.reset(n + 2);
+            assembled.absorb(&mesh, &rows);
+            assert_eq!(assembled.used, plain.used);
+            let mut nonzero = 0;
+            for p in 0..n + 2 {
+                let (a, b) = (assembled.gradient[p], plain.gradient[p]);
                 assert!(
                     (a - b).abs() < 1e-3 * (1.0 + b.abs()),
-                    "({p},{q}): {a} vs {b}"
+                    "sparse {sparse} gradient {p}: {a} vs {b}"
                 );
+                for q in p..n + 2 {
+                    let (a, b) = (assembled.hessian_at(p, q), plain.hessian_at(p, q));
+                    assert!(
+                        (a - b).abs() < 1e-3 * (1.0 + b.abs()),
+                        "sparse {sparse} ({p},{q}): {a} vs {b}"
+                    );
+                    nonzero += usize::from(b.abs() > 1e-3);
+                }
             }
+            // The pattern leaves units that share no vertex: their entries are zero, but
+            // most are not.
+            assert!(nonzero > (n + 2) * (n + 3) / 4, "{nonzero}");
         }
     }
 }
