@@ -48,8 +48,8 @@ pub struct FaceTracker {
 impl FaceTracker {
     /// Loads both networks (once; tract's optimisation of each takes tens of ms).
     /// The mesh loads on a second thread beside the detector: the start-up's wall time
-    /// is that of the larger one (measured: 64 → 40 ms at the start of an encode),
-    /// the CPU time the same. Where no thread can be started, one after the other.
+    /// is that of the larger one (measured: a 5-frame encode 141 → 102 ms wall, median
+    /// of 15 pairs), the CPU time the same. Where no thread can be started, one after the other.
     pub fn new(options: TrackerOptions) -> Result<FaceTracker> {
         let (detector, mesh) = std::thread::scope(|scope| {
             let mesh = std::thread::Builder::new()
