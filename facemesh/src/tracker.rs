@@ -49,18 +49,28 @@ impl FaceTracker {
     /// Loads both networks (once; tract's optimisation of each takes tens of ms).
     /// The mesh loads on a second thread beside the detector: the start-up's wall time
     /// is that of the larger one (measured: a 5-frame encode 141 → 102 ms wall, median
-    /// of 15 pairs), the CPU time the same. Where no thread can be started, one after the other.
+    /// of 15 pairs), the CPU time about the same (1.05). Where no thread can be started, one after
+    /// the other. A panic in tract while loading the mesh comes back as
+    /// [`FaceMeshError::Model`](crate::FaceMeshError::Model) with its message.
     pub fn new(options: TrackerOptions) -> Result<FaceTracker> {
         let (detector, mesh) = std::thread::scope(|scope| {
+            // The main thread's stack size, not a spawned thread's 2 MiB: tract's
+            // optimiser recurses over the graph.
             let mesh = std::thread::Builder::new()
                 .name("facemesh-load".into())
+                .stack_size(8 << 20)
                 .spawn_scoped(scope, FaceMesh::new);
             let detector = FaceDetector::new();
             let mesh = match mesh {
-                Ok(handle) => handle.join().unwrap_or_else(|_| {
+                Ok(handle) => handle.join().unwrap_or_else(|panic| {
+                    let message = panic
+                        .downcast_ref::<&str>()
+                        .map(|m| m.to_string())
+                        .or_else(|| panic.downcast_ref::<String>().cloned())
+                        .unwrap_or_else(|| "a panic without a message".into());
                     Err(crate::FaceMeshError::Model {
                         model: "face mesh",
-                        message: "its loading thread panicked".into(),
+                        message: format!("its loading thread panicked: {message}"),
                     })
                 }),
                 Err(_) => FaceMesh::new(),

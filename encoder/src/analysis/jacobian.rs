@@ -126,6 +126,14 @@ impl VertexBasis {
                 bounds,
             });
         }
+        // The column patterns index parameters as u16.
+        if channels.len() + 6 > u16::MAX as usize {
+            return Err(crate::EncoderError::Settings(format!(
+                "{} animation units: at most {} can be estimated",
+                channels.len(),
+                u16::MAX as usize - 6
+            )));
+        }
         let mut moving = Vec::new();
         let mut moving_start = vec![0u32];
         for v in 0..n {
@@ -156,9 +164,9 @@ impl VertexBasis {
 
     /// The parameter columns (pose, then 6 + channel) that can be non-zero in vertex
     /// `v`'s Jacobian rows (ascending).
-    pub fn columns_moving(&self, v: usize) -> Vec<u8> {
+    pub fn columns_moving(&self, v: usize) -> Vec<u16> {
         (0..6)
-            .chain(self.channels_moving(v).iter().map(|&k| 6 + k as u8))
+            .chain(self.channels_moving(v).iter().map(|&k| 6 + k))
             .collect()
     }
 
@@ -285,5 +293,72 @@ pub fn apply_step(state: &mut FaceState, basis: &VertexBasis, step: &[f64]) {
             let v = channel.value(state);
             channel.set(state, v + d);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candide::{Auv, Pose};
+
+    /// Every unit that moves a vertex (by finite differences of the projection) is in
+    /// its pattern, and the Jacobian's column agrees, with the paired eyelid channel on
+    /// either side of zero (its two units move different vertices).
+    #[test]
+    fn the_column_patterns_hold_every_unit_that_moves_a_vertex() {
+        let model = Model::candide3();
+        let units = Auv::TRACKED.to_vec();
+        let pose = Pose {
+            rotation: DVec3::new(0.1, -0.2, 0.05),
+            translation: DVec3::new(0.0, 5.0, 0.0),
+            scale: 45.0,
+        };
+        let camera = Camera::for_frame(176, 144, 1.0);
+        let mut moved = 0;
+        for lid in [0.4, -0.4] {
+            let mut state = FaceState::neutral(&model, pose);
+            let basis = VertexBasis::new(&model, &state.shape, &units).unwrap();
+            for (k, channel) in basis.channels.iter().enumerate() {
+                channel.set(&mut state, if k % 2 == 0 { 0.3 } else { 0.1 });
+            }
+            let lids = basis
+                .channels
+                .iter()
+                .find(|c| c.negative.is_some())
+                .expect("the eyelid pair is one channel");
+            lids.set(&mut state, lid);
+            let mut projection = ProjectedJacobians::default();
+            projection.compute(&model, &basis, &camera, &state, true);
+            let n = basis.parameter_count();
+            let eps = 1e-4;
+            for (k, channel) in basis.channels.iter().enumerate() {
+                let mut moved_state = state.clone();
+                channel.set(&mut moved_state, channel.value(&state) + eps);
+                let mut after = ProjectedJacobians::default();
+                after.compute(&model, &basis, &camera, &moved_state, false);
+                for (v, (a, b)) in projection
+                    .positions
+                    .iter()
+                    .zip(&after.positions)
+                    .enumerate()
+                {
+                    let numeric = (*b - *a) / eps;
+                    let row = &projection.rows[v * 2 * n..(v + 1) * 2 * n];
+                    let analytic = DVec2::new(row[6 + k] as f64, row[n + 6 + k] as f64);
+                    assert!(
+                        (numeric - analytic).length() < 1e-2 * (1.0 + numeric.length()),
+                        "vertex {v} unit {k}: {numeric} against {analytic}"
+                    );
+                    if numeric.length() > 1e-6 {
+                        moved += 1;
+                        assert!(
+                            basis.columns_moving(v).contains(&(6 + k as u16)),
+                            "vertex {v} moves with unit {k} outside its pattern"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(moved > 100, "{moved} vertex motions checked");
     }
 }

@@ -129,7 +129,8 @@ impl NormalEquations {
             r.split_at(n)
         };
         // C_v = Σ_v' B_vv'·R_v' (2 × n per vertex), then JᵀWJ = Σ_v R_vᵀ·C_v; each
-        // product over the columns that can be non-zero in R_v' (the others add zeros).
+        // product over the columns that can be non-zero in R_v' (the others add zeros:
+        // for finite sums the same values, bit for bit).
         let mut combined = std::mem::take(&mut self.scratch);
         combined.clear();
         combined.resize(vertices * 2 * n, 0.0);
@@ -227,12 +228,13 @@ pub(super) struct MeshNormalEquations {
     photometric_gradient: [f32; 2],
     used: usize,
     /// Per vertex, the parameter columns its Jacobian rows can have non-zero, as
-    /// `column_list[column_start[v]..column_start[v + 1]]` (ascending; all n without a
-    /// pattern, see [`Self::set_columns`]).
-    column_list: Vec<u8>,
+    /// `column_list[column_start[v]..column_start[v + 1]]` (ascending; all n for a
+    /// vertex without a pattern, see [`Self::set_columns`]), built for `columns_n`.
+    column_list: Vec<u16>,
     column_start: Vec<u32>,
-    /// The pattern given, per vertex; empty: every column.
-    pattern: Vec<Vec<u8>>,
+    columns_n: Option<usize>,
+    /// The pattern given, per vertex; a vertex past its end: every column.
+    pattern: Vec<Vec<u16>>,
 }
 
 /// One vertex's sums over the rows that touch it.
@@ -282,19 +284,25 @@ impl MeshNormalEquations {
             used: 0,
             column_list: Vec::new(),
             column_start: Vec::new(),
+            columns_n: None,
             pattern: Vec::new(),
         }
     }
 
     /// The columns each vertex's Jacobian rows can have non-zero (ascending, below the
     /// n of [`Self::reset`]); [`NormalEquations::absorb`] skips the others.
-    pub(super) fn set_columns(&mut self, per_vertex: Vec<Vec<u8>>) {
+    /// Takes effect at the next [`Self::reset`]. A column listed twice would be counted
+    /// twice: each list must be strictly ascending.
+    pub(super) fn set_columns(&mut self, per_vertex: Vec<Vec<u16>>) {
+        debug_assert!(per_vertex
+            .iter()
+            .all(|columns| columns.windows(2).all(|pair| pair[0] < pair[1])));
         self.pattern = per_vertex;
-        self.n = 0; // rebuilt at the next reset
+        self.columns_n = None;
     }
 
     #[inline(always)]
-    fn columns(&self, v: usize) -> &[u8] {
+    fn columns(&self, v: usize) -> &[u16] {
         match (self.column_start.get(v), self.column_start.get(v + 1)) {
             (Some(&a), Some(&b)) => self.column_list.get(a as usize..b as usize).unwrap_or(&[]),
             _ => &[],
@@ -302,20 +310,22 @@ impl MeshNormalEquations {
     }
 
     pub(super) fn reset(&mut self, n: usize) {
-        if n != self.n || self.column_start.len() != self.vertices.len() + 1 {
+        if self.columns_n != Some(n) {
             self.column_list.clear();
             self.column_start.clear();
             self.column_start.push(0);
+            let all = 0..n.min(u16::MAX as usize) as u16;
             for v in 0..self.vertices.len() {
                 match self.pattern.get(v) {
                     Some(columns) => self
                         .column_list
                         .extend(columns.iter().filter(|&&c| (c as usize) < n)),
-                    None if self.pattern.is_empty() => self.column_list.extend(0..n as u8),
-                    None => {}
+                    // Every column is always exact: the pattern only skips zeros.
+                    None => self.column_list.extend(all.clone()),
                 }
                 self.column_start.push(self.column_list.len() as u32);
             }
+            self.columns_n = Some(n);
         }
         self.n = n;
         self.vertices.fill(VertexSums::default());
@@ -449,9 +459,9 @@ mod tests {
         let faces: Vec<[u16; 3]> = vec![[0, 1, 2], [2, 1, 3], [5, 4, 3]];
         let n = 9;
         // Vertex v moves with the pose (0..6) and the units 6 + (v % 3) and 8 (v even).
-        let pattern: Vec<Vec<u8>> = (0..6u8)
+        let pattern: Vec<Vec<u16>> = (0..6u16)
             .map(|v| {
-                let mut columns: Vec<u8> = (0..6).chain([6 + v % 3]).collect();
+                let mut columns: Vec<u16> = (0..6).chain([6 + v % 3]).collect();
                 if v % 2 == 0 && v % 3 != 2 {
                     columns.push(8);
                 }
@@ -463,7 +473,7 @@ mod tests {
             let mut rows: Vec<f32> = (0..6 * 2 * n).map(|_| next()).collect();
             if sparse {
                 for (v, columns) in pattern.iter().enumerate() {
-                    for k in (0..n).filter(|&k| !columns.contains(&(k as u8))) {
+                    for k in (0..n).filter(|&k| !columns.contains(&(k as u16))) {
                         rows[v * 2 * n + k] = 0.0;
                         rows[v * 2 * n + n + k] = 0.0;
                     }
@@ -523,5 +533,61 @@ mod tests {
             // most are not.
             assert!(nonzero > (n + 2) * (n + 3) / 4, "{nonzero}");
         }
+    }
+
+    /// A pattern that leaves out only zero columns gives the same system bit for bit as
+    /// assembling every column, also when it covers only some vertices (the others get
+    /// every column).
+    #[test]
+    fn a_pattern_of_the_zero_columns_changes_no_bit() {
+        let faces: Vec<[u16; 3]> = vec![[0, 1, 2], [2, 1, 3], [5, 4, 3]];
+        let n = 10;
+        let pattern: Vec<Vec<u16>> = (0..6u16)
+            .map(|v| (0..6).chain([6 + v % 4]).collect())
+            .collect();
+        let mut next = values(11);
+        let mut rows: Vec<f32> = (0..6 * 2 * n).map(|_| next() * 3.0).collect();
+        for (v, columns) in pattern.iter().enumerate() {
+            for k in (0..n).filter(|&k| !columns.contains(&(k as u16))) {
+                rows[v * 2 * n + k] = 0.0;
+                rows[v * 2 * n + n + k] = 0.0;
+            }
+        }
+        let samples: Vec<_> = (0..200)
+            .map(|i| {
+                let t = i % faces.len();
+                let (b, c) = (next().abs() * 0.5, next().abs() * 0.5);
+                let gradient = [next() * 20.0, next() * 20.0];
+                (
+                    t,
+                    [1.0 - b - c, b, c],
+                    gradient,
+                    [next() * 100.0, -1.0],
+                    next() * 10.0,
+                    next().abs(),
+                )
+            })
+            .collect();
+        let system = |pattern: Option<Vec<Vec<u16>>>| {
+            let mut mesh = MeshNormalEquations::new(&faces, 6);
+            if let Some(p) = pattern {
+                mesh.set_columns(p);
+            }
+            mesh.reset(n);
+            for &(t, weights, gradient, photometric, residual, weight) in &samples {
+                let corners = faces[t].map(|v| v as usize);
+                mesh.add(t, corners, weights, gradient, photometric, residual, weight);
+            }
+            let mut assembled = NormalEquations::default();
+            assembled.reset(n + 2);
+            assembled.absorb(&mesh, &rows);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            (bits(&assembled.hessian), bits(&assembled.gradient))
+        };
+        let dense = system(None);
+        assert_eq!(system(Some(pattern.clone())), dense);
+        assert_eq!(system(Some(pattern[..4].to_vec())), dense);
+        // The pattern did leave columns out: a unit column of vertex 0 is zero.
+        assert!(pattern[0].len() < n && rows[7] == 0.0);
     }
 }
