@@ -40,7 +40,6 @@ use super::{
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
-use glam::DVec3;
 
 /// How much sparser the sparse first finest steps sample
 /// ([`DenseOptions::sparse_iterations_fine`]).
@@ -291,17 +290,15 @@ impl DenseEstimator {
         let channel_vertices = basis
             .channels
             .iter()
-            .map(|c| {
+            .enumerate()
+            .map(|(k, c)| {
                 let boxed = boxed_positions.contains(&c.positive)
                     || c.negative.is_some_and(|n| boxed_positions.contains(&n));
                 if !boxed {
                     return Vec::new();
                 }
-                (0..c.positive_vectors.len())
-                    .filter(|&v| {
-                        c.positive_vectors[v] != DVec3::ZERO
-                            || c.negative_vectors.get(v).is_some_and(|d| *d != DVec3::ZERO)
-                    })
+                (0..basis.shaped.len())
+                    .filter(|&v| basis.channels_moving(v).contains(&(k as u16)))
                     .collect()
             })
             .collect();

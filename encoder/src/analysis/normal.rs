@@ -228,13 +228,11 @@ pub(super) struct MeshNormalEquations {
     photometric_gradient: [f32; 2],
     used: usize,
     /// Per vertex, the parameter columns its Jacobian rows can have non-zero, as
-    /// `column_list[column_start[v]..column_start[v + 1]]` (ascending; all n for a
-    /// vertex without a pattern, see [`Self::set_columns`]), built for `columns_n`.
+    /// `column_list[column_start[v]..column_start[v + 1]]` (see [`Self::set_columns`]);
+    /// a vertex past its end has every column, `all_columns` (0..n).
     column_list: Vec<u16>,
     column_start: Vec<u32>,
-    columns_n: Option<usize>,
-    /// The pattern given, per vertex; a vertex past its end: every column.
-    pattern: Vec<Vec<u16>>,
+    all_columns: Vec<u16>,
 }
 
 /// One vertex's sums over the rows that touch it.
@@ -283,49 +281,39 @@ impl MeshNormalEquations {
             photometric_gradient: [0.0; 2],
             used: 0,
             column_list: Vec::new(),
-            column_start: Vec::new(),
-            columns_n: None,
-            pattern: Vec::new(),
+            column_start: vec![0],
+            all_columns: Vec::new(),
         }
     }
 
     /// The columns each vertex's Jacobian rows can have non-zero (ascending, below the
-    /// n of [`Self::reset`]); [`NormalEquations::absorb`] skips the others.
-    /// Takes effect at the next [`Self::reset`]. A column listed twice would be counted
-    /// twice: each list must be strictly ascending.
+    /// n of [`Self::reset`]); [`NormalEquations::absorb`] skips the others. A column
+    /// listed twice would be counted twice: each list must be strictly ascending.
     pub(super) fn set_columns(&mut self, per_vertex: Vec<Vec<u16>>) {
         debug_assert!(per_vertex
             .iter()
             .all(|columns| columns.windows(2).all(|pair| pair[0] < pair[1])));
-        self.pattern = per_vertex;
-        self.columns_n = None;
+        self.column_list = per_vertex.concat();
+        self.column_start = std::iter::once(0)
+            .chain(per_vertex.iter().scan(0u32, |end, columns| {
+                *end += columns.len() as u32;
+                Some(*end)
+            }))
+            .collect();
     }
 
     #[inline(always)]
     fn columns(&self, v: usize) -> &[u16] {
         match (self.column_start.get(v), self.column_start.get(v + 1)) {
             (Some(&a), Some(&b)) => self.column_list.get(a as usize..b as usize).unwrap_or(&[]),
-            _ => &[],
+            // Every column is always exact: a pattern only skips zeros.
+            _ => &self.all_columns,
         }
     }
 
     pub(super) fn reset(&mut self, n: usize) {
-        if self.columns_n != Some(n) {
-            self.column_list.clear();
-            self.column_start.clear();
-            self.column_start.push(0);
-            let all = 0..n.min(u16::MAX as usize) as u16;
-            for v in 0..self.vertices.len() {
-                match self.pattern.get(v) {
-                    Some(columns) => self
-                        .column_list
-                        .extend(columns.iter().filter(|&&c| (c as usize) < n)),
-                    // Every column is always exact: the pattern only skips zeros.
-                    None => self.column_list.extend(all.clone()),
-                }
-                self.column_start.push(self.column_list.len() as u32);
-            }
-            self.columns_n = Some(n);
+        if self.all_columns.len() != n {
+            self.all_columns = (0..n.min(u16::MAX as usize) as u16).collect();
         }
         self.n = n;
         self.vertices.fill(VertexSums::default());
