@@ -2,6 +2,7 @@
 
 use candide::{
     Auv, Camera, ChromaSiting, FaceState, Frame, Mask, Model, Plane, Pose, Renderer, ShapedFace,
+    Texture,
 };
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use glam::{DVec2, DVec3};
@@ -50,6 +51,21 @@ fn bench_render(c: &mut Criterion) {
                 renderer
                     .render(
                         black_box(&reference),
+                        &source,
+                        &target,
+                        &mut out,
+                        Some(&mut mask),
+                    )
+                    .unwrap();
+            })
+        });
+        // The same frame from the reference prepared once (what the decoder draws from).
+        let texture = Texture::new(reference.clone());
+        c.bench_function(&format!("render_{name}_with_mask_prepared"), |b| {
+            b.iter(|| {
+                renderer
+                    .render_texture(
+                        black_box(&texture),
                         &source,
                         &target,
                         &mut out,

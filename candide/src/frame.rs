@@ -3,11 +3,28 @@
 use crate::error::{CandideError, Result};
 
 /// One 8-bit image plane, rows packed (stride = width).
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, PartialEq, Eq)]
 pub struct Plane {
     pub width: usize,
     pub height: usize,
     pub data: Vec<u8>,
+}
+
+impl Clone for Plane {
+    fn clone(&self) -> Plane {
+        Plane {
+            width: self.width,
+            height: self.height,
+            data: self.data.clone(),
+        }
+    }
+
+    /// Into the buffer already there (the renderer copies its reference every frame).
+    fn clone_from(&mut self, source: &Plane) {
+        self.width = source.width;
+        self.height = source.height;
+        self.data.clone_from(&source.data);
+    }
 }
 
 impl Plane {
@@ -189,11 +206,28 @@ impl ChromaSiting {
 }
 
 /// A planar 4:2:0 frame; chroma planes are ⌈w/2⌉ x ⌈h/2⌉.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, PartialEq, Eq)]
 pub struct Frame {
     pub y: Plane,
     pub u: Plane,
     pub v: Plane,
+}
+
+impl Clone for Frame {
+    fn clone(&self) -> Frame {
+        Frame {
+            y: self.y.clone(),
+            u: self.u.clone(),
+            v: self.v.clone(),
+        }
+    }
+
+    /// Into the buffers already there, plane by plane.
+    fn clone_from(&mut self, source: &Frame) {
+        self.y.clone_from(&source.y);
+        self.u.clone_from(&source.u);
+        self.v.clone_from(&source.v);
+    }
 }
 
 impl Frame {

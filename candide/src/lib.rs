@@ -19,6 +19,7 @@ mod pose;
 pub mod quality;
 mod render;
 pub mod synthetic;
+mod texels;
 mod units;
 mod wfm;
 
@@ -30,4 +31,5 @@ pub use frame::{ChromaSiting, Frame, Plane};
 pub use model::{Model, Unit, CANDIDE3_WFM};
 pub use pose::{rotation_derivatives, Pose, POSE_PARAMETERS};
 pub use render::{coverage, coverage_into, Coverage, Mask, Renderer, MOUTH_INTERIOR_YUV};
+pub use texels::Texture;
 pub use units::{Auv, Fapu, ANTAGONISTIC_PAIRS};

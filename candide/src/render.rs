@@ -21,6 +21,7 @@ use crate::eyes::{ClosingLids, EYEBALL_DEPTH_BIAS};
 use crate::frame::truncate_coordinate;
 use crate::frame::{ChromaSiting, Frame, Plane};
 use crate::model::Model;
+use crate::texels::{DepthSpan, QuadPlane, Texture};
 use glam::DVec2;
 
 /// Colour of an open mouth's interior when the reference has none to copy (Y, U, V),
@@ -89,9 +90,14 @@ pub struct Renderer {
     depth_chroma: Vec<f32>,
 }
 
+/// A plane's look-up quads, and the second chroma plane's.
+type Quads<'a> = (&'a QuadPlane, Option<&'a QuadPlane>);
+
 #[derive(Clone, Copy)]
 enum Fill<'a> {
-    Texture(&'a Plane, Option<&'a Plane>),
+    /// Bilinear look-ups; with the planes' quads where the reference was prepared
+    /// ([`Texture`]).
+    Texture(&'a Plane, Option<&'a Plane>, Option<Quads<'a>>),
     /// The same, Catmull-Rom sampled ([`Renderer::set_sharp`]).
     Cubic(&'a Plane, Option<&'a Plane>),
     Flat(u8, u8),
@@ -213,6 +219,31 @@ impl Renderer {
         source: &[DVec2],
         target: &[ImagePoint],
         out: &mut Frame,
+        mask: Option<&mut Mask>,
+    ) -> Result<()> {
+        self.render_from(reference, None, source, target, out, mask)
+    }
+
+    /// [`Self::render`] from a prepared reference: the same picture, faster (for a
+    /// reference drawn from many times).
+    pub fn render_texture(
+        &mut self,
+        texture: &Texture,
+        source: &[DVec2],
+        target: &[ImagePoint],
+        out: &mut Frame,
+        mask: Option<&mut Mask>,
+    ) -> Result<()> {
+        self.render_from(texture.frame(), Some(texture), source, target, out, mask)
+    }
+
+    fn render_from(
+        &mut self,
+        reference: &Frame,
+        prepared: Option<&Texture>,
+        source: &[DVec2],
+        target: &[ImagePoint],
+        out: &mut Frame,
         mut mask: Option<&mut Mask>,
     ) -> Result<()> {
         let (w, h) = (self.width, self.height);
@@ -310,9 +341,14 @@ impl Renderer {
                 Fill::Cubic(&reference.u, Some(&reference.v)),
             )
         } else {
+            // The chroma pair shares its quads' indices: both planes of one size.
+            let pair = prepared.and_then(|t| {
+                let same = (t.u.width, t.u.quads.len()) == (t.v.width, t.v.quads.len());
+                same.then_some((&t.u, Some(&t.v)))
+            });
             (
-                Fill::Texture(&reference.y, None),
-                Fill::Texture(&reference.u, Some(&reference.v)),
+                Fill::Texture(&reference.y, None, prepared.map(|t| (&t.y, None))),
+                Fill::Texture(&reference.u, Some(&reference.v), pair),
             )
         };
         let Frame {
@@ -695,45 +731,6 @@ fn ceil_fast(x: f32) -> f32 {
     }
 }
 
-/// A span's depth and texture coordinates as affine functions of the pixel's offset t
-/// from the span's first pixel: (value at t = 0, step per pixel). The pixels visited
-/// may start later (a row clipped at its start): the k-th of them is at t = start + k.
-struct DepthSpan {
-    /// The offset k of the first pixel visited (a row clipped at its start).
-    start: usize,
-    z: (f32, f32),
-    u: (f32, f32),
-    v: (f32, f32),
-}
-
-impl DepthSpan {
-    /// Calls `put(k, u, v)` for each pixel nearer than the depth buffer (k indexes
-    /// `depth_row`, the visited pixels), updating it and marking the pixel in `mask_row`.
-    #[inline(always)]
-    #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN depth must fail the depth test
-    fn visit(
-        &self,
-        depth_row: &mut [f32],
-        mut mask_row: Option<&mut [u8]>,
-        mut put: impl FnMut(usize, f32, f32),
-    ) {
-        // The column offset counted in f32 (exact below 2²⁴), from the row's first pixel.
-        let mut t = self.start as f32 - 1.0;
-        for (k, d) in depth_row.iter_mut().enumerate() {
-            t += 1.0;
-            let z = self.z.0 + t * self.z.1;
-            if !(z < *d) {
-                continue;
-            }
-            *d = z;
-            put(k, self.u.0 + t * self.u.1, self.v.0 + t * self.v.1);
-            if let Some(m) = mask_row.as_deref_mut().and_then(|m| m.get_mut(k)) {
-                *m = 255;
-            }
-        }
-    }
-}
-
 /// Rasterises one triangle into `plane` (and `plane2` for the second chroma plane).
 /// A row at a time, on slices of the row, with depth and texture coordinates stepped as
 /// affine functions of the column: the per-pixel work is the depth test and the
@@ -763,7 +760,7 @@ fn raster(
             .all(|v| v.sx >= 0.0 && v.sy >= 0.0 && v.sx <= hi_x && v.sy <= hi_y)
     };
     let unclamped = match fill {
-        Fill::Texture(src, src2) => interior(src) && src2.is_none_or(interior),
+        Fill::Texture(src, src2, _) => interior(src) && src2.is_none_or(interior),
         Fill::Cubic(..) | Fill::Flat(..) => false,
     };
     scan_spans(corners, w, h, |span| {
@@ -810,26 +807,33 @@ fn raster(
         // One loop per kind of fill, each with its own look-up (no match per pixel).
         let mask = mask_row;
         match (fill, out2_row) {
-            (Fill::Texture(src, Some(src2)), Some(out2)) if unclamped => {
+            (Fill::Texture(_, Some(_), Some((quads, Some(quads2)))), Some(out2)) => {
+                let second = Some((quads2, out2));
+                depth_span.draw(depth_row, mask, quads, !unclamped, out_row, second)
+            }
+            (Fill::Texture(_, None, Some((quads, None))), _) => {
+                depth_span.draw(depth_row, mask, quads, !unclamped, out_row, None)
+            }
+            (Fill::Texture(src, Some(src2), _), Some(out2)) if unclamped => {
                 depth_span.visit(depth_row, mask, |k, u, v| {
                     let (p, q) = src.sample_pair_inside(src2, u, v);
                     out_row[k] = (p + 0.5) as u8;
                     out2[k] = (q + 0.5) as u8;
                 })
             }
-            (Fill::Texture(src, Some(src2)), Some(out2)) => {
+            (Fill::Texture(src, Some(src2), _), Some(out2)) => {
                 depth_span.visit(depth_row, mask, |k, u, v| {
                     let (p, q) = src.sample_pair(src2, u, v);
                     out_row[k] = (p + 0.5) as u8;
                     out2[k] = (q + 0.5) as u8;
                 })
             }
-            (Fill::Texture(src, _), _) if unclamped => {
+            (Fill::Texture(src, ..), _) if unclamped => {
                 depth_span.visit(depth_row, mask, |k, u, v| {
                     out_row[k] = (src.sample_inside(u, v) + 0.5) as u8;
                 })
             }
-            (Fill::Texture(src, _), _) => depth_span.visit(depth_row, mask, |k, u, v| {
+            (Fill::Texture(src, ..), _) => depth_span.visit(depth_row, mask, |k, u, v| {
                 out_row[k] = (src.sample(u, v) + 0.5) as u8;
             }),
             (Fill::Cubic(src, src2), out2) => {

@@ -3,7 +3,9 @@
 use crate::parameters::state_from_parameters;
 use crate::plausible::Plausibility;
 use crate::SynthesisError;
-use candide::{Auv, Camera, FaceState, Frame, ImagePoint, Mask, Model, Renderer, ShapedFace};
+use candide::{
+    Auv, Camera, FaceState, Frame, ImagePoint, Mask, Model, Renderer, ShapedFace, Texture,
+};
 use facecodec_protocol::{Header, TexturePatch};
 use glam::DVec2;
 
@@ -21,7 +23,8 @@ pub struct Synthesizer {
     shape: Vec<f64>,
     scale: f64,
     base: Vec<f32>,
-    texture: Option<Frame>,
+    /// The reference frames are drawn from, prepared for the renderer.
+    texture: Option<Texture>,
     /// The texture's vertex positions (the state it was taken at).
     source: Vec<DVec2>,
     /// The references kept (SPEC §4.8): 0 the last whole texture, 1 the last patched
@@ -29,7 +32,7 @@ pub struct Synthesizer {
     kept: [Option<(Frame, FaceState)>; 2],
     current: usize,
     /// A flat grey stand-in for a texture that never came (not a texture).
-    grey: Option<Frame>,
+    grey: Option<Texture>,
     target: Vec<ImagePoint>,
     /// SPEC §5.5's bounds for this geometry: every rendered vector is clamped into them.
     bounds: Plausibility,
@@ -142,7 +145,7 @@ impl Synthesizer {
     }
 
     pub fn texture(&self) -> Option<&Frame> {
-        self.texture.as_ref()
+        self.texture.as_ref().map(Texture::frame)
     }
 
     /// The model state of a parameter vector under the current shape and scale.
@@ -229,7 +232,7 @@ impl Synthesizer {
         }
         let face = ShapedFace::new(&self.model, &state.shape)?;
         self.source = face.project_positions(&self.camera, state)?;
-        self.texture = Some(texture);
+        self.texture = Some(Texture::new(texture));
         Ok(())
     }
 
@@ -357,13 +360,16 @@ impl Synthesizer {
             self.source = face.project_positions(&self.camera, &base)?;
             let (w, h) = (self.width, self.height);
             self.grey
-                .get_or_insert_with(|| Frame::filled(w, h, 128, 128, 128));
+                .get_or_insert_with(|| Texture::new(Frame::filled(w, h, 128, 128, 128)));
         }
         self.project_target(state)?;
-        let mut frame = Frame::filled(self.width, self.height, 0, 0, 0);
+        // Empty: the renderer copies the reference into it.
+        let mut frame = Frame::filled(0, 0, 0, 0, 0);
         if let Some(texture) = self.texture.as_ref().or(self.grey.as_ref()) {
             self.renderer
-                .render(texture, &self.source, &self.target, &mut frame, mask)?;
+                .render_texture(texture, &self.source, &self.target, &mut frame, mask)?;
+        } else {
+            frame = Frame::filled(self.width, self.height, 0, 0, 0);
         }
         Ok(frame)
     }
