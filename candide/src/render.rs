@@ -731,6 +731,89 @@ fn ceil_fast(x: f32) -> f32 {
     }
 }
 
+/// A triangle's depth and texture coordinates, affine in the frame position, and the
+/// rectangle its rows are clipped to.
+struct TriangleRows {
+    a: Vertex,
+    /// Differences from corner a to b and c: depth, texture x, texture y.
+    dz: (f32, f32),
+    du: (f32, f32),
+    dv: (f32, f32),
+    width: usize,
+    clip: Option<[usize; 4]>,
+}
+
+impl TriangleRows {
+    /// The buffer range of a span's pixels (clipped) and their depth and texture
+    /// coordinates, or None where the clip leaves none.
+    #[inline(always)]
+    fn row(&self, span: &Span) -> Option<(std::ops::Range<usize>, DepthSpan)> {
+        let (first, last) = match self.clip {
+            Some([_, y0, _, y1]) if span.y < y0 || span.y > y1 => return None,
+            Some([x0, _, x1, _]) => (span.first.max(x0), span.last.min(x1)),
+            None => (span.first, span.last),
+        };
+        if first > last {
+            return None;
+        }
+        let start = span.y * self.width;
+        // z, u and v are affine in x along the row: their value at the span's first
+        // pixel and their step per pixel.
+        let (beta, gamma) = span.weights(span.first);
+        let affine = |at_a: f32, (db, dc): (f32, f32)| {
+            (
+                at_a + beta * db + gamma * dc,
+                span.beta_x * db + span.gamma_x * dc,
+            )
+        };
+        let a = self.a;
+        Some((
+            start + first..start + last + 1,
+            DepthSpan {
+                start: first - span.first,
+                z: affine(a.z, self.dz),
+                u: affine(a.sx, self.du),
+                v: affine(a.sy, self.dv),
+            },
+        ))
+    }
+}
+
+/// [`raster`] from a prepared reference's quads (`planes`: the plane's, and the second
+/// chroma plane's beside `out2`). On x86-64 the whole row loop is compiled for SSE2, so
+/// that the four-lane span loop inlines into it: called once a row, it cost about as
+/// much as the row's pixels.
+#[allow(clippy::too_many_arguments)]
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "sse2"))]
+fn raster_quads(
+    corners: [(f32, f32); 3],
+    (w, h): (usize, usize),
+    rows: &TriangleRows,
+    depth: &mut [f32],
+    out: &mut [u8],
+    mut out2: Option<&mut [u8]>,
+    mut mask: Option<&mut [u8]>,
+    (quads, quads2): Quads,
+    clamped: bool,
+) {
+    scan_spans(corners, w, h, |span| {
+        let Some((range, depth_span)) = rows.row(&span) else {
+            return;
+        };
+        let (Some(depth_row), Some(out_row)) =
+            (depth.get_mut(range.clone()), out.get_mut(range.clone()))
+        else {
+            return;
+        };
+        let mask_row = mask.as_deref_mut().and_then(|m| m.get_mut(range.clone()));
+        let second = match (quads2, out2.as_deref_mut()) {
+            (Some(q2), Some(o2)) => o2.get_mut(range.clone()).map(|o2| (q2, o2)),
+            _ => None,
+        };
+        depth_span.draw(depth_row, mask_row, quads, clamped, out_row, second);
+    });
+}
+
 /// Rasterises one triangle into `plane` (and `plane2` for the second chroma plane).
 /// A row at a time, on slices of the row, with depth and texture coordinates stepped as
 /// affine functions of the column: the per-pixel work is the depth test and the
@@ -763,17 +846,42 @@ fn raster(
         Fill::Texture(src, src2, _) => interior(src) && src2.is_none_or(interior),
         Fill::Cubic(..) | Fill::Flat(..) => false,
     };
-    scan_spans(corners, w, h, |span| {
-        let (first, last) = match clip {
-            Some([_, y0, _, y1]) if span.y < y0 || span.y > y1 => return,
-            Some([x0, _, x1, _]) => (span.first.max(x0), span.last.min(x1)),
-            None => (span.first, span.last),
-        };
-        if first > last {
+    let rows = TriangleRows {
+        a,
+        dz: (dzb, dzc),
+        du: (dub, duc),
+        dv: (dvb, dvc),
+        width: w,
+        clip,
+    };
+    if let Fill::Texture(_, src2, Some((quads, quads2))) = fill {
+        // The second plane is drawn from its quads only beside a second output plane.
+        if src2.is_some() == quads2.is_some() {
+            let out2 = plane2.map(|p| &mut p.data[..]);
+            let mask = mask.map(|m| &mut m.data[..]);
+            let (planes, clamped) = ((quads, quads2), !unclamped);
+            #[allow(unused_unsafe)] // safe where it is not compiled for SSE2
+            // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 processor has it.
+            unsafe {
+                raster_quads(
+                    corners,
+                    (w, h),
+                    &rows,
+                    depth,
+                    &mut plane.data,
+                    out2,
+                    mask,
+                    planes,
+                    clamped,
+                )
+            };
             return;
         }
-        let start = span.y * w;
-        let range = start + first..start + last + 1;
+    }
+    scan_spans(corners, w, h, |span| {
+        let Some((range, depth_span)) = rows.row(&span) else {
+            return;
+        };
         let (Some(depth_row), Some(out_row)) = (
             depth.get_mut(range.clone()),
             plane.data.get_mut(range.clone()),
@@ -786,34 +894,9 @@ fn raster(
         let mask_row = mask
             .as_deref_mut()
             .and_then(|m| m.data.get_mut(range.clone()));
-        // z, u and v are affine in x along the row: their value at the span's first
-        // pixel and their step per pixel.
-        let (beta, gamma) = span.weights(span.first);
-        let affine = |at_a: f32, db: f32, dc: f32| {
-            (
-                at_a + beta * db + gamma * dc,
-                span.beta_x * db + span.gamma_x * dc,
-            )
-        };
-        let (z0, zx) = affine(a.z, dzb, dzc);
-        let (u0, ux) = affine(a.sx, dub, duc);
-        let (v0, vx) = affine(a.sy, dvb, dvc);
-        let depth_span = DepthSpan {
-            start: first - span.first,
-            z: (z0, zx),
-            u: (u0, ux),
-            v: (v0, vx),
-        };
         // One loop per kind of fill, each with its own look-up (no match per pixel).
         let mask = mask_row;
         match (fill, out2_row) {
-            (Fill::Texture(_, Some(_), Some((quads, Some(quads2)))), Some(out2)) => {
-                let second = Some((quads2, out2));
-                depth_span.draw(depth_row, mask, quads, !unclamped, out_row, second)
-            }
-            (Fill::Texture(_, None, Some((quads, None))), _) => {
-                depth_span.draw(depth_row, mask, quads, !unclamped, out_row, None)
-            }
             (Fill::Texture(src, Some(src2), _), Some(out2)) if unclamped => {
                 depth_span.visit(depth_row, mask, |k, u, v| {
                     let (p, q) = src.sample_pair_inside(src2, u, v);
