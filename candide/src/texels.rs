@@ -23,11 +23,24 @@ pub(crate) struct QuadPlane {
 
 impl QuadPlane {
     fn new(plane: &Plane) -> QuadPlane {
-        let (w, data) = (plane.width, &plane.data);
-        let at = |i: usize| u32::from(data.get(i).copied().unwrap_or(0));
-        let quads = (0..data.len())
-            .map(|i| at(i) | at(i + 1) << 8 | at(i + w) << 16 | at(i + w + 1) << 24)
-            .collect();
+        let (w, data) = (plane.width, &plane.data[..]);
+        let n = data.len();
+        let pack = |a: u8, b: u8, c: u8, d: u8| u32::from_le_bytes([a, b, c, d]);
+        let mut quads = vec![0; n];
+        // Where all four taps are in the data (a row's last texel reads the next row's
+        // first, as the look-up's index arithmetic does): one pass over four slices,
+        // which the compiler vectorises.
+        let body = n.saturating_sub(w + 1);
+        let rows = data.iter().zip(&data[1.min(n)..]);
+        let below = data[w.min(n)..].iter().zip(&data[(w + 1).min(n)..]);
+        for (q, ((&a, &b), (&c, &d))) in quads[..body].iter_mut().zip(rows.zip(below)) {
+            *q = pack(a, b, c, d);
+        }
+        // The rest: taps past the end read 0.
+        let at = |i: usize| data.get(i).copied().unwrap_or(0);
+        for (i, q) in quads.iter_mut().enumerate().skip(body) {
+            *q = pack(at(i), at(i + 1), at(i + w), at(i + w + 1));
+        }
         QuadPlane {
             width: w,
             height: plane.height,
@@ -64,6 +77,16 @@ impl Texture {
 
     pub fn into_frame(self) -> Frame {
         self.frame
+    }
+
+    /// Changes the frame (a patch added to it) and prepares it again.
+    pub fn update<R>(&mut self, change: impl FnOnce(&mut Frame) -> R) -> R {
+        let result = change(&mut self.frame);
+        *self = Texture::new(std::mem::replace(
+            &mut self.frame,
+            Frame::filled(0, 0, 0, 0, 0),
+        ));
+        result
     }
 }
 
@@ -398,6 +421,22 @@ mod tests {
             })
             .collect();
         Plane::from_data(width, height, data).unwrap()
+    }
+
+    #[test]
+    fn every_quad_holds_its_four_taps() {
+        for (w, h) in [(1, 1), (1, 5), (5, 1), (2, 2), (7, 5), (176, 3)] {
+            let p = plane(w, h, 9);
+            let at = |i: usize| p.data.get(i).copied().unwrap_or(0);
+            let q = QuadPlane::new(&p);
+            assert_eq!(q.quads.len(), w * h);
+            for (i, &quad) in q.quads.iter().enumerate() {
+                assert_eq!(
+                    quad.to_le_bytes(),
+                    [at(i), at(i + 1), at(i + w), at(i + w + 1)]
+                );
+            }
+        }
     }
 
     #[test]

@@ -8,6 +8,7 @@ use candide::{
 };
 use facecodec_protocol::{Header, TexturePatch};
 use glam::DVec2;
+use std::sync::Arc;
 
 /// Renders Candide textured with a reference frame, for one stream's geometry (camera,
 /// shape, model scale, AU set, base state: what the Header and Recalibration packets
@@ -23,16 +24,17 @@ pub struct Synthesizer {
     shape: Vec<f64>,
     scale: f64,
     base: Vec<f32>,
-    /// The reference frames are drawn from, prepared for the renderer.
-    texture: Option<Texture>,
+    /// The reference frames are drawn from, prepared for the renderer (shared with
+    /// `kept`: switching references prepares nothing again).
+    texture: Option<Arc<Texture>>,
     /// The texture's vertex positions (the state it was taken at).
     source: Vec<DVec2>,
     /// The references kept (SPEC §4.8): 0 the last whole texture, 1 the last patched
     /// picture, each with the state it was taken at; and the one drawn from.
-    kept: [Option<(Frame, FaceState)>; 2],
+    kept: [Option<(Arc<Texture>, FaceState)>; 2],
     current: usize,
     /// A flat grey stand-in for a texture that never came (not a texture).
-    grey: Option<Texture>,
+    grey: Option<Arc<Texture>>,
     target: Vec<ImagePoint>,
     /// SPEC §5.5's bounds for this geometry: every rendered vector is clamped into them.
     bounds: Plausibility,
@@ -145,7 +147,7 @@ impl Synthesizer {
     }
 
     pub fn texture(&self) -> Option<&Frame> {
-        self.texture.as_ref().map(Texture::frame)
+        self.texture.as_deref().map(Texture::frame)
     }
 
     /// The model state of a parameter vector under the current shape and scale.
@@ -167,6 +169,7 @@ impl Synthesizer {
         texture: Frame,
         state: &FaceState,
     ) -> Result<(), SynthesisError> {
+        let texture = Arc::new(Texture::new(texture));
         self.bind(texture.clone(), state)?;
         self.kept = [Some((texture, state.clone())), None];
         self.current = 0;
@@ -179,7 +182,10 @@ impl Synthesizer {
         let Some((texture, state)) = &mut self.kept[0] else {
             return Err(SynthesisError::NoTexture);
         };
-        patch.apply(texture).map_err(SynthesisError::Patch)?;
+        // The drawn texture shares it: this copies it, then prepares the copy again.
+        Arc::make_mut(texture)
+            .update(|frame| patch.apply(frame))
+            .map_err(SynthesisError::Patch)?;
         if self.current == 0 {
             let (texture, state) = (texture.clone(), state.clone());
             self.bind(texture, &state)?;
@@ -221,18 +227,19 @@ impl Synthesizer {
     }
 
     /// The texture and its vertex positions that frames are drawn from.
-    fn bind(&mut self, texture: Frame, state: &FaceState) -> Result<(), SynthesisError> {
-        if (texture.width(), texture.height()) != (self.width, self.height) {
+    fn bind(&mut self, texture: Arc<Texture>, state: &FaceState) -> Result<(), SynthesisError> {
+        let frame = texture.frame();
+        if (frame.width(), frame.height()) != (self.width, self.height) {
             return Err(SynthesisError::TextureSize {
-                got_width: texture.width(),
-                got_height: texture.height(),
+                got_width: frame.width(),
+                got_height: frame.height(),
                 width: self.width,
                 height: self.height,
             });
         }
         let face = ShapedFace::new(&self.model, &state.shape)?;
         self.source = face.project_positions(&self.camera, state)?;
-        self.texture = Some(Texture::new(texture));
+        self.texture = Some(texture);
         Ok(())
     }
 
@@ -258,6 +265,7 @@ impl Synthesizer {
         picture: Frame,
         state: &FaceState,
     ) -> Result<(), SynthesisError> {
+        let picture = Arc::new(Texture::new(picture));
         self.bind(picture.clone(), state)?;
         self.kept[1] = Some((picture, state.clone()));
         self.current = 1;
@@ -360,7 +368,7 @@ impl Synthesizer {
             self.source = face.project_positions(&self.camera, &base)?;
             let (w, h) = (self.width, self.height);
             self.grey
-                .get_or_insert_with(|| Texture::new(Frame::filled(w, h, 128, 128, 128)));
+                .get_or_insert_with(|| Arc::new(Texture::new(Frame::filled(w, h, 128, 128, 128))));
         }
         self.project_target(state)?;
         // Empty: the renderer copies the reference into it.
