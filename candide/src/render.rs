@@ -341,9 +341,10 @@ impl Renderer {
                 Fill::Cubic(&reference.u, Some(&reference.v)),
             )
         } else {
-            // The chroma pair shares its quads' indices: both planes of one size.
+            // The chroma pair shares its quads' indices: both planes of one size (as
+            // `Plane::sample_pair` pairs them).
             let pair = prepared.and_then(|t| {
-                let same = (t.u.width, t.u.quads.len()) == (t.v.width, t.v.quads.len());
+                let same = (t.u.width, t.u.height) == (t.v.width, t.v.height);
                 same.then_some((&t.u, Some(&t.v)))
             });
             (
@@ -780,11 +781,11 @@ impl TriangleRows {
 }
 
 /// [`raster`] from a prepared reference's quads (`planes`: the plane's, and the second
-/// chroma plane's beside `out2`). On x86-64 the whole row loop is compiled for SSE2, so
-/// that the four-lane span loop inlines into it: called once a row, it cost about as
-/// much as the row's pixels.
-#[allow(clippy::too_many_arguments)]
-#[cfg_attr(target_arch = "x86_64", target_feature(enable = "sse2"))]
+/// chroma plane's beside `out2`). It carries the SSE2 functions' target feature so that
+/// the four-lane span loop inlines into its row loop: called once a row, it cost about
+/// as much as the row's pixels.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
 fn raster_quads(
     corners: [(f32, f32); 3],
     (w, h): (usize, usize),
@@ -854,13 +855,14 @@ fn raster(
         width: w,
         clip,
     };
+    // Elsewhere than on x86-64 the planes themselves are looked up (below).
+    #[cfg(target_arch = "x86_64")]
     if let Fill::Texture(_, src2, Some((quads, quads2))) = fill {
-        // The second plane is drawn from its quads only beside a second output plane.
+        // Both chroma planes from their quads, or (unpaired sizes) both looked up below.
         if src2.is_some() == quads2.is_some() {
             let out2 = plane2.map(|p| &mut p.data[..]);
             let mask = mask.map(|m| &mut m.data[..]);
             let (planes, clamped) = ((quads, quads2), !unclamped);
-            #[allow(unused_unsafe)] // safe where it is not compiled for SSE2
             // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 processor has it.
             unsafe {
                 raster_quads(

@@ -51,7 +51,8 @@ impl QuadPlane {
 
 /// A reference frame made ready to be drawn from many times (what the decoder's
 /// frames are textured with): the frame and each plane's look-up quads. Drawing from
-/// it gives the same pictures as drawing from the frame, faster.
+/// it gives the same pictures as drawing from the frame, faster (on x86-64; elsewhere
+/// the quads are not read).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Texture {
     frame: Frame,
@@ -77,16 +78,6 @@ impl Texture {
 
     pub fn into_frame(self) -> Frame {
         self.frame
-    }
-
-    /// Changes the frame (a patch added to it) and prepares it again.
-    pub fn update<R>(&mut self, change: impl FnOnce(&mut Frame) -> R) -> R {
-        let result = change(&mut self.frame);
-        *self = Texture::new(std::mem::replace(
-            &mut self.frame,
-            Frame::filled(0, 0, 0, 0, 0),
-        ));
-        result
     }
 }
 
@@ -130,13 +121,15 @@ impl DepthSpan {
 
     /// [`Self::visit`] with the bilinear look-up of [`Plane::sample_inside`] (with
     /// `clamped`, of [`Plane::sample`]) from `quads` into `out`, and from the second
-    /// plane's into its row, rounded as the renderer rounds: the same bytes, depths and
-    /// mask, four pixels at a time where SSE2 is.
+    /// plane's quads (of the first's size) into its row, rounded as the renderer rounds:
+    /// the same bytes, depths and mask, four pixels at a time (x86-64; elsewhere the
+    /// renderer looks up the planes themselves).
     ///
     /// One set of quads serves both look-ups: clamped into the plane, a coordinate whose
     /// texel is in the last column (row) is the last column itself, its fraction 0, so
     /// the quad's wrapped right (lower) neighbour is weighted by exactly 0, and the
     /// border's replicated neighbour would be too.
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     pub(crate) fn draw(
         &self,
@@ -147,58 +140,9 @@ impl DepthSpan {
         out: &mut [u8],
         second: Option<(&QuadPlane, &mut [u8])>,
     ) {
-        #[cfg(target_arch = "x86_64")]
         // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 processor has it.
-        unsafe {
-            lanes::draw(self, depth_row, mask_row, quads, clamped, out, second)
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            let mut second = second;
-            self.visit(depth_row, mask_row, |k, u, v| {
-                let top = quad_index(quads, clamped, u, v);
-                if let Some(o) = out.get_mut(k) {
-                    *o = round_sample(mix_quad(quads.quads.get(top.0).copied(), top.1, top.2));
-                }
-                if let Some((q2, o2)) = second.as_mut() {
-                    if let Some(o) = o2.get_mut(k) {
-                        *o = round_sample(mix_quad(q2.quads.get(top.0).copied(), top.1, top.2));
-                    }
-                }
-            })
-        }
+        unsafe { lanes::draw(self, depth_row, mask_row, quads, clamped, out, second) }
     }
-}
-
-/// The quad index and fractions of (x, y), as [`Plane::sample_inside`] takes them (with
-/// `clamped`, as [`Plane::sample`] does).
-#[cfg(any(test, not(target_arch = "x86_64")))]
-fn quad_index(quads: &QuadPlane, clamped: bool, x: f32, y: f32) -> (usize, f32, f32) {
-    use crate::frame::truncate_coordinate;
-    let (x, y) = match clamped {
-        true => (
-            x.clamp(0.0, quads.width.saturating_sub(1) as f32),
-            y.clamp(0.0, quads.height.saturating_sub(1) as f32),
-        ),
-        false => (x, y),
-    };
-    let (x0, y0) = (truncate_coordinate(x), truncate_coordinate(y));
-    (y0 * quads.width + x0, x - x0 as f32, y - y0 as f32)
-}
-
-/// A quad's bilinear mix, in [`Plane::sample_inside`]'s order (a missing quad reads 0).
-#[cfg(any(test, not(target_arch = "x86_64")))]
-fn mix_quad(quad: Option<u32>, fx: f32, fy: f32) -> f32 {
-    let [a, b, c, d] = quad.unwrap_or(0).to_le_bytes().map(f32::from);
-    let top = a + (b - a) * fx;
-    let bottom = c + (d - c) * fx;
-    top + (bottom - top) * fy
-}
-
-/// A look-up's value as the renderer stores it.
-#[cfg(any(test, not(target_arch = "x86_64")))]
-fn round_sample(p: f32) -> u8 {
-    (p + 0.5) as u8
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -219,9 +163,9 @@ mod lanes {
     }
 
     /// `(v as i32).max(0)` of each lane ([`crate::frame::truncate_coordinate`]) as far
-    /// as a look-up can tell: NaN gives 0, and a value of 2³¹ or more one past every
-    /// plane (2³¹ − 128 where the scalar cast saturates at 2³¹ − 1), which reads 0 in
-    /// both.
+    /// as a look-up can tell: NaN gives 0, and a value of 2³¹ or more one past the
+    /// plane (2³¹ − 128 where the scalar cast saturates at 2³¹ − 1; a plane has at most
+    /// 16 384² texels), which reads 0 in both.
     #[target_feature(enable = "sse2")]
     #[inline]
     fn coordinate(v: __m128) -> __m128i {
@@ -288,7 +232,7 @@ mod lanes {
     }
 
     /// The bilinear mix of four quads (a + (b − a)·fx, the same below, then down by fy:
-    /// [`candide::Plane::sample_inside`]'s order) rounded as the renderer rounds,
+    /// [`crate::Plane::sample_inside`]'s order) rounded as the renderer rounds,
     /// `(p + 0.5) as u8`, one byte a lane.
     #[target_feature(enable = "sse2")]
     #[inline]
@@ -372,7 +316,8 @@ mod lanes {
                     && out.get(k..k + 4).is_some()
                     && second
                         .as_ref()
-                        .is_none_or(|(_, o2)| o2.get(k..k + 4).is_some());
+                        .is_none_or(|(_, o2)| o2.get(k..k + 4).is_some())
+                    && mask_row.as_ref().is_none_or(|m| m.get(k..k + 4).is_some());
                 if whole {
                     depth_row[k..k + 4].copy_from_slice(&depths);
                     out[k..k + 4].copy_from_slice(&values);
@@ -439,32 +384,19 @@ mod tests {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
     #[test]
-    fn the_quads_hold_what_the_scalar_look_up_reads() {
-        let p = plane(7, 5, 3);
-        let q = QuadPlane::new(&p);
-        for (x, y) in [
-            (0.0, 0.0),
-            (2.5, 1.25),
-            (5.99, 3.99),
-            (6.5, 4.5),
-            (0.3, 4.7),
-        ] {
-            let (top, fx, fy) = quad_index(&q, false, x, y);
-            let scalar = p.sample_inside(x, y);
-            assert_eq!(
-                mix_quad(q.quads.get(top).copied(), fx, fy),
-                scalar,
-                "({x}, {y})"
-            );
-            assert_eq!(round_sample(scalar), (scalar + 0.5) as u8);
+    fn four_lanes_draw_what_one_pixel_at_a_time_draws() {
+        for (w, h) in [(40, 30), (1, 9), (9, 1)] {
+            four_lanes_match_on(w, h);
         }
     }
 
-    #[test]
-    fn four_lanes_draw_what_one_pixel_at_a_time_draws() {
-        let src = plane(40, 30, 11);
-        let src2 = plane(40, 30, 12);
+    #[cfg(target_arch = "x86_64")]
+    fn four_lanes_match_on(w: usize, h: usize) {
+        let (wf, hf) = (w as f32, h as f32);
+        let src = plane(w, h, 11);
+        let src2 = plane(w, h, 12);
         let (quads, quads2) = (QuadPlane::new(&src), QuadPlane::new(&src2));
         let mut seed = 7u32;
         let mut next = || {
@@ -483,8 +415,8 @@ mod tests {
             let mut span = DepthSpan {
                 start,
                 z: (next() * 2.0, (next() - 0.5) * 0.2),
-                u: (next() * 44.0 - 2.0, (next() - 0.5) * reach),
-                v: (next() * 34.0 - 2.0, (next() - 0.5) * reach),
+                u: (next() * (wf + 4.0) - 2.0, (next() - 0.5) * reach),
+                v: (next() * (hf + 4.0) - 2.0, (next() - 0.5) * reach),
             };
             match case % 97 {
                 1 | 2 => span.u.1 = f32::NAN,
@@ -492,8 +424,8 @@ mod tests {
                 5 | 6 => span.u.0 = -3.0e9,
                 7 | 8 => span.v.0 = 3.0e9,
                 9 | 10 => span.z.1 = f32::NAN,
-                11 | 12 => (span.u, span.v) = ((39.0, 0.0), (next() * 29.0, 0.25)),
-                13 | 14 => (span.u, span.v) = ((next() * 39.0, 0.3), (29.0, 0.0)),
+                11 | 12 => (span.u, span.v) = ((wf - 1.0, 0.0), (next() * (hf - 1.0), 0.25)),
+                13 | 14 => (span.u, span.v) = ((next() * (wf - 1.0), 0.3), (hf - 1.0, 0.0)),
                 15 | 16 => span.v.1 = f32::NAN,
                 _ => {}
             }
@@ -526,7 +458,7 @@ mod tests {
         }
         assert!(
             drawn.iter().all(|&d| d > 10_000),
-            "too few pixels drawn: {drawn:?}"
+            "{w}x{h}: too few pixels drawn: {drawn:?}"
         );
     }
 

@@ -4,6 +4,7 @@
 use candide::quality::{psnr, psnr_masked};
 use candide::{
     Auv, Camera, ChromaSiting, FaceState, Frame, Mask, Model, Plane, Pose, Renderer, ShapedFace,
+    Texture,
 };
 use glam::{DVec2, DVec3};
 
@@ -254,6 +255,87 @@ fn a_luma_region_render_is_the_whole_render_inside_the_region() {
             }
         }
         assert!(part.u == reference.u && part.v == reference.v);
+    }
+}
+
+/// A prepared reference draws the frame, the mask and the region's luma the same bit
+/// for bit as the frame it was prepared from: with the skirt, an open mouth, the face
+/// partly out of the frame, the reference's border, an odd frame size.
+#[test]
+fn a_prepared_reference_draws_what_its_frame_draws() {
+    let (w, h) = (175, 143);
+    let (model, camera, base) = setup(w, h);
+    let reference = texture(w, h);
+    let texture = Texture::new(reference.clone());
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    // The reference's face centred, and near its corner (the skirt's texture beyond it).
+    let mut cornered = base.clone();
+    cornered.pose.translation = DVec3::new(-75.0, 60.0, 0.0);
+    let sources = [&base, &cornered].map(|b| face.project_positions(&camera, b).unwrap());
+    let mut renderer = Renderer::new(&model, w, h, ChromaSiting::Center);
+    let poses = [
+        (DVec3::new(0.2, -0.15, 0.1), DVec3::new(6.0, 0.0, 0.0), 0.6),
+        (
+            DVec3::new(-0.3, 0.4, -0.2),
+            DVec3::new(-40.0, 30.0, 0.0),
+            0.2,
+        ),
+        (
+            DVec3::new(0.05, 0.9, 0.3),
+            DVec3::new(70.0, -60.0, 0.0),
+            1.0,
+        ),
+        (DVec3::ZERO, DVec3::new(0.0, 0.0, -40.0), 0.0),
+    ];
+    for ((rotation, translation, jaw), source) in poses
+        .iter()
+        .flat_map(|p| sources.iter().map(move |s| (*p, s)))
+    {
+        let mut state = base.clone();
+        state.pose.rotation = rotation;
+        state.pose.translation = translation;
+        if let Some(j) = model.auv_position(Auv::JawDrop) {
+            state.animation[j] = jaw;
+        }
+        let target = face.project_state(&camera, &state).unwrap();
+        for region in [None, Some([50, 30, 120, 100]), Some([0, 0, 174, 3])] {
+            renderer.set_luma_region(region);
+            let (mut from_frame, mut prepared) = (reference.clone(), reference.clone());
+            let (mut mask_frame, mut mask_prepared) = (Mask::new(0, 0), Mask::new(0, 0));
+            renderer
+                .render(
+                    &reference,
+                    source,
+                    &target,
+                    &mut from_frame,
+                    Some(&mut mask_frame),
+                )
+                .unwrap();
+            renderer
+                .render_texture(
+                    &texture,
+                    source,
+                    &target,
+                    &mut prepared,
+                    Some(&mut mask_prepared),
+                )
+                .unwrap();
+            assert!(
+                from_frame == prepared,
+                "{rotation} {translation} {region:?}"
+            );
+            assert!(
+                mask_frame == mask_prepared,
+                "{rotation} {translation} {region:?}"
+            );
+            if region.is_none() {
+                assert!(
+                    psnr(&from_frame.y.data, &reference.y.data) < 40.0,
+                    "nothing moved"
+                );
+            }
+        }
+        renderer.set_luma_region(None);
     }
 }
 

@@ -333,7 +333,7 @@ mod tests {
         let mut x: u32 = 12345;
         for _ in 0..2000 {
             x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
-            bits.push(((x >> 16) % 32 == 0, 0u8));
+            bits.push(((x >> 16).is_multiple_of(32), 0u8));
         }
         round_trip(&bits);
         let mut m = BitModel::default();

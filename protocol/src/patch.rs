@@ -282,7 +282,7 @@ fn check_rectangle(
     width: usize,
     height: usize,
 ) -> Result<()> {
-    let even = (x | y | w | h) % 2 == 0;
+    let even = (x | y | w | h).is_multiple_of(2);
     if !even || w == 0 || h == 0 || x + w > width || y + h > height {
         return Err(ProtocolError::Texture(format!(
             "a {w}x{h} patch at ({x}, {y}) does not fit a {width}x{height} frame on even pels"

@@ -342,7 +342,7 @@ fn random_bytes_never_panic() {
     for _ in 0..400 {
         let len = (rng.next_u64() % 300) as usize;
         let mut bytes: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
-        if rng.next_u64() % 2 == 0 {
+        if rng.next_u64().is_multiple_of(2) {
             let mut s = signature().to_vec();
             s.append(&mut bytes);
             bytes = s;

@@ -169,6 +169,7 @@ impl Synthesizer {
         texture: Frame,
         state: &FaceState,
     ) -> Result<(), SynthesisError> {
+        self.check_size(&texture)?;
         let texture = Arc::new(Texture::new(texture));
         self.bind(texture.clone(), state)?;
         self.kept = [Some((texture, state.clone())), None];
@@ -182,10 +183,10 @@ impl Synthesizer {
         let Some((texture, state)) = &mut self.kept[0] else {
             return Err(SynthesisError::NoTexture);
         };
-        // The drawn texture shares it: this copies it, then prepares the copy again.
-        Arc::make_mut(texture)
-            .update(|frame| patch.apply(frame))
-            .map_err(SynthesisError::Patch)?;
+        // A new texture, not one changed in place: the drawn one may share it.
+        let mut frame = texture.frame().clone();
+        patch.apply(&mut frame).map_err(SynthesisError::Patch)?;
+        *texture = Arc::new(Texture::new(frame));
         if self.current == 0 {
             let (texture, state) = (texture.clone(), state.clone());
             self.bind(texture, &state)?;
@@ -226,9 +227,8 @@ impl Synthesizer {
         Ok(true)
     }
 
-    /// The texture and its vertex positions that frames are drawn from.
-    fn bind(&mut self, texture: Arc<Texture>, state: &FaceState) -> Result<(), SynthesisError> {
-        let frame = texture.frame();
+    /// A texture must be of the stream's frame size.
+    fn check_size(&self, frame: &Frame) -> Result<(), SynthesisError> {
         if (frame.width(), frame.height()) != (self.width, self.height) {
             return Err(SynthesisError::TextureSize {
                 got_width: frame.width(),
@@ -237,6 +237,12 @@ impl Synthesizer {
                 height: self.height,
             });
         }
+        Ok(())
+    }
+
+    /// The texture and its vertex positions that frames are drawn from.
+    fn bind(&mut self, texture: Arc<Texture>, state: &FaceState) -> Result<(), SynthesisError> {
+        self.check_size(texture.frame())?;
         let face = ShapedFace::new(&self.model, &state.shape)?;
         self.source = face.project_positions(&self.camera, state)?;
         self.texture = Some(texture);
@@ -265,6 +271,7 @@ impl Synthesizer {
         picture: Frame,
         state: &FaceState,
     ) -> Result<(), SynthesisError> {
+        self.check_size(&picture)?;
         let picture = Arc::new(Texture::new(picture));
         self.bind(picture.clone(), state)?;
         self.kept[1] = Some((picture, state.clone()));
