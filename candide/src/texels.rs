@@ -62,7 +62,7 @@ pub struct Texture {
 }
 
 impl Texture {
-    /// Prepares `frame` (a pass over its samples: about 0.1 ms at CIF).
+    /// Prepares `frame` (one pass over its samples: 0.4 million instructions at QCIF).
     pub fn new(frame: Frame) -> Texture {
         Texture {
             y: QuadPlane::new(&frame.y),
