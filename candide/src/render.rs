@@ -855,30 +855,27 @@ fn raster(
         width: w,
         clip,
     };
-    // Elsewhere than on x86-64 the planes themselves are looked up (below).
+    // Elsewhere than on x86-64 the planes themselves are looked up (below). A chroma
+    // fill has both planes' quads or none (`render_from` pairs them).
     #[cfg(target_arch = "x86_64")]
-    if let Fill::Texture(_, src2, Some((quads, quads2))) = fill {
-        // Both chroma planes from their quads, or (unpaired sizes) both looked up below.
-        if src2.is_some() == quads2.is_some() {
-            let out2 = plane2.map(|p| &mut p.data[..]);
-            let mask = mask.map(|m| &mut m.data[..]);
-            let (planes, clamped) = ((quads, quads2), !unclamped);
-            // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 processor has it.
-            unsafe {
-                raster_quads(
-                    corners,
-                    (w, h),
-                    &rows,
-                    depth,
-                    &mut plane.data,
-                    out2,
-                    mask,
-                    planes,
-                    clamped,
-                )
-            };
-            return;
-        }
+    if let Fill::Texture(_, _, Some(planes)) = fill {
+        let out2 = plane2.map(|p| &mut p.data[..]);
+        let mask = mask.map(|m| &mut m.data[..]);
+        // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 processor has it.
+        unsafe {
+            raster_quads(
+                corners,
+                (w, h),
+                &rows,
+                depth,
+                &mut plane.data,
+                out2,
+                mask,
+                planes,
+                !unclamped,
+            )
+        };
+        return;
     }
     scan_spans(corners, w, h, |span| {
         let Some((range, depth_span)) = rows.row(&span) else {

@@ -75,10 +75,6 @@ impl Texture {
     pub fn frame(&self) -> &Frame {
         &self.frame
     }
-
-    pub fn into_frame(self) -> Frame {
-        self.frame
-    }
 }
 
 /// A span's depth and texture coordinates as affine functions of the pixel's offset t
