@@ -600,44 +600,209 @@ pub fn scan_spans(
     let cx = -(b.1 - a.1) * inv;
     let cy = (b.0 - a.0) * inv;
     let c0 = -(cx * a.0 + cy * a.1);
-    const EPS: f32 = 1e-5;
-    for y in truncate_coordinate(min_y)..=truncate_coordinate(max_y) {
-        let yf = y as f32;
-        let beta_row = by * yf + b0;
-        let gamma_row = cy * yf + c0;
-        // Span where β, γ and 1 − β − γ are all ≥ 0 on this row.
-        let mut lo = min_x;
-        let mut hi = max_x;
-        for (kx, k0) in [
-            (bx, beta_row),
-            (cx, gamma_row),
-            (-bx - cx, 1.0 - beta_row - gamma_row),
-        ] {
-            if kx.abs() < 1e-12 {
-                if k0 < -EPS {
-                    lo = f32::INFINITY;
-                }
-            } else {
-                let x = -k0 / kx;
-                if kx > 0.0 {
-                    lo = lo.max(ceil_fast(x - EPS));
-                } else {
-                    hi = hi.min(floor_fast(x + EPS));
+    // The three weights' column slopes: β, γ and 1 − β − γ.
+    let edges = [bx, cx, -bx - cx].map(EdgeBound::new);
+    let (first_row, last_row) = (truncate_coordinate(min_y), truncate_coordinate(max_y));
+    // Four rows' bounds at a time: the set-up of a row (three divisions, their floors and
+    // ceilings) cost about as much as its pixels at QCIF.
+    let mut y = first_row;
+    while y <= last_row {
+        let yf = [0, 1, 2, 3].map(|j| (y + j) as f32);
+        let rows = FourRows::new(yf, (by, b0), (cy, c0));
+        let (lo, hi) = rows.bounds(&edges, min_x, max_x);
+        for j in 0..4 {
+            let row = y + j;
+            if row > last_row {
+                break;
+            }
+            if !(lo[j] <= hi[j]) {
+                continue;
+            }
+            visit(Span {
+                y: row,
+                first: truncate_coordinate(lo[j]),
+                last: truncate_coordinate(hi[j]),
+                beta_x: bx,
+                beta_row: rows.beta[j],
+                gamma_x: cx,
+                gamma_row: rows.gamma[j],
+            });
+        }
+        y += 4;
+    }
+}
+
+/// Below this slope an edge is parallel to the rows: a row is wholly on one side.
+const FLAT_EDGE: f32 = 1e-12;
+/// Pixel centres this close outside an edge still count as inside (shared edges leave
+/// no gaps).
+const EDGE_EPS: f32 = 1e-5;
+
+/// Where one barycentric weight k(x) = kx·x + k0 of a row is ≥ 0: one bound on the
+/// row's columns, by the sign of kx (a NaN slope bounds from above, as `kx > 0` is
+/// false for it).
+#[derive(Debug, Clone, Copy)]
+enum EdgeBound {
+    /// |kx| below [`FLAT_EDGE`]: the row is inside unless k0 < −ε.
+    Flat,
+    /// kx > 0: x ≥ −k0/kx.
+    Lower(f32),
+    /// Otherwise: x ≤ −k0/kx.
+    Upper(f32),
+}
+
+impl EdgeBound {
+    fn new(kx: f32) -> EdgeBound {
+        if kx.abs() < FLAT_EDGE {
+            EdgeBound::Flat
+        } else if kx > 0.0 {
+            EdgeBound::Lower(kx)
+        } else {
+            EdgeBound::Upper(kx)
+        }
+    }
+}
+
+/// Four consecutive rows of a triangle: β and γ at column 0, and (through
+/// [`Self::bounds`]) the columns where all three weights are ≥ 0.
+#[derive(Debug)]
+struct FourRows {
+    beta: [f32; 4],
+    gamma: [f32; 4],
+}
+
+impl FourRows {
+    #[inline(always)]
+    fn new(yf: [f32; 4], (by, b0): (f32, f32), (cy, c0): (f32, f32)) -> FourRows {
+        FourRows {
+            beta: yf.map(|y| by * y + b0),
+            gamma: yf.map(|y| cy * y + c0),
+        }
+    }
+
+    /// Each row's first and last column (as floats; empty where first > last or either
+    /// is NaN), within `min_x..=max_x`.
+    #[inline(always)]
+    fn bounds(&self, edges: &[EdgeBound; 3], min_x: f32, max_x: f32) -> ([f32; 4], [f32; 4]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 processor has it.
+            unsafe { four_rows::bounds(self, edges, min_x, max_x) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            self.bounds_one_by_one(edges, min_x, max_x)
+        }
+    }
+
+    /// [`Self::bounds`] a row at a time: what the four lanes compute.
+    #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+    #[inline(always)]
+    fn bounds_one_by_one(
+        &self,
+        edges: &[EdgeBound; 3],
+        min_x: f32,
+        max_x: f32,
+    ) -> ([f32; 4], [f32; 4]) {
+        let (mut lo, mut hi) = ([min_x; 4], [max_x; 4]);
+        for j in 0..4 {
+            let (beta, gamma) = (self.beta[j], self.gamma[j]);
+            for (edge, k0) in edges.iter().zip([beta, gamma, 1.0 - beta - gamma]) {
+                match *edge {
+                    EdgeBound::Flat => {
+                        if k0 < -EDGE_EPS {
+                            lo[j] = f32::INFINITY;
+                        }
+                    }
+                    EdgeBound::Lower(kx) => lo[j] = lo[j].max(ceil_fast(-k0 / kx - EDGE_EPS)),
+                    EdgeBound::Upper(kx) => hi[j] = hi[j].min(floor_fast(-k0 / kx + EDGE_EPS)),
                 }
             }
         }
-        if !(lo <= hi) {
-            continue;
+        (lo, hi)
+    }
+}
+
+/// [`FourRows::bounds`] in SSE2 lanes, operation for operation the scalar path's (no
+/// fused multiply-add), with `as i32`'s saturation emulated: the same bounds bit for bit.
+#[cfg(target_arch = "x86_64")]
+mod four_rows {
+    use super::{EdgeBound, FourRows, EDGE_EPS};
+    use core::arch::x86_64::*;
+
+    /// `(v as i32) as f32` of each lane: NaN gives 0, 2³¹ and over 2³¹ (cvttps2dq
+    /// gives i32::MIN for both; below −2³¹ that is the cast's value too).
+    #[target_feature(enable = "sse2")]
+    #[inline]
+    fn truncated(v: __m128) -> __m128 {
+        let limit = _mm_set1_ps(2_147_483_648.0);
+        let t = _mm_cvtepi32_ps(_mm_cvttps_epi32(v));
+        let big = _mm_cmpge_ps(v, limit);
+        let t = _mm_or_ps(_mm_andnot_ps(big, t), _mm_and_ps(big, limit));
+        _mm_andnot_ps(_mm_cmpunord_ps(v, v), t)
+    }
+
+    /// `ceil_fast` of each lane.
+    #[target_feature(enable = "sse2")]
+    #[inline]
+    fn ceil(v: __m128) -> __m128 {
+        let t = truncated(v);
+        _mm_add_ps(t, _mm_and_ps(_mm_cmplt_ps(t, v), _mm_set1_ps(1.0)))
+    }
+
+    /// `floor_fast` of each lane.
+    #[target_feature(enable = "sse2")]
+    #[inline]
+    fn floor(v: __m128) -> __m128 {
+        let t = truncated(v);
+        _mm_sub_ps(t, _mm_and_ps(_mm_cmpgt_ps(t, v), _mm_set1_ps(1.0)))
+    }
+
+    #[target_feature(enable = "sse2")]
+    #[inline]
+    fn store(v: __m128) -> [f32; 4] {
+        let mut out = [0.0f32; 4];
+        // SAFETY: `out` holds four f32, what an unaligned store writes.
+        unsafe { _mm_storeu_ps(out.as_mut_ptr(), v) };
+        out
+    }
+
+    /// Neither bound is ever NaN (a NaN quotient truncates to 0), nor −0, so `maxps` and
+    /// `minps` are `f32::max` and `f32::min` here.
+    #[target_feature(enable = "sse2")]
+    #[inline]
+    pub(super) fn bounds(
+        rows: &FourRows,
+        edges: &[EdgeBound; 3],
+        min_x: f32,
+        max_x: f32,
+    ) -> ([f32; 4], [f32; 4]) {
+        let load = |v: [f32; 4]| _mm_set_ps(v[3], v[2], v[1], v[0]);
+        let (beta, gamma) = (load(rows.beta), load(rows.gamma));
+        let third = _mm_sub_ps(_mm_sub_ps(_mm_set1_ps(1.0), beta), gamma);
+        let (mut lo, mut hi) = (_mm_set1_ps(min_x), _mm_set1_ps(max_x));
+        let eps = _mm_set1_ps(EDGE_EPS);
+        let sign = _mm_set1_ps(-0.0);
+        for (edge, k0) in edges.iter().zip([beta, gamma, third]) {
+            match *edge {
+                EdgeBound::Flat => {
+                    let outside = _mm_cmplt_ps(k0, _mm_set1_ps(-EDGE_EPS));
+                    lo = _mm_or_ps(
+                        _mm_andnot_ps(outside, lo),
+                        _mm_and_ps(outside, _mm_set1_ps(f32::INFINITY)),
+                    );
+                }
+                EdgeBound::Lower(kx) => {
+                    let x = _mm_div_ps(_mm_xor_ps(k0, sign), _mm_set1_ps(kx));
+                    lo = _mm_max_ps(lo, ceil(_mm_sub_ps(x, eps)));
+                }
+                EdgeBound::Upper(kx) => {
+                    let x = _mm_div_ps(_mm_xor_ps(k0, sign), _mm_set1_ps(kx));
+                    hi = _mm_min_ps(hi, floor(_mm_add_ps(x, eps)));
+                }
+            }
         }
-        visit(Span {
-            y,
-            first: truncate_coordinate(lo),
-            last: truncate_coordinate(hi),
-            beta_x: bx,
-            beta_row,
-            gamma_x: cx,
-            gamma_row,
-        });
+        (store(lo), store(hi))
     }
 }
 
@@ -942,7 +1107,62 @@ fn raster(
 
 #[cfg(test)]
 mod tests {
-    use super::{ceil_fast, floor_fast};
+    use super::{ceil_fast, floor_fast, EdgeBound, FourRows};
+
+    /// Four rows' bounds at a time give the row-at-a-time bounds bit for bit, on slopes
+    /// and offsets from ordinary to NaN, infinite and past 2³¹.
+    #[test]
+    fn four_rows_bound_what_one_row_at_a_time_bounds() {
+        let mut state = 0x2545_f491_u32;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state
+        };
+        let specials = [
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            0.0,
+            -0.0,
+            1e-13,
+            -1e-13,
+            3e9,
+            -3e9,
+            2_147_483_520.0,
+            2_147_483_648.0,
+            1e30,
+            -1e30,
+            0.5,
+            -1e-5,
+        ];
+        let mut value = |scale: f32| {
+            let r = next();
+            if r % 8 == 0 {
+                specials[(r >> 8) as usize % specials.len()]
+            } else {
+                ((r >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * scale
+            }
+        };
+        for _ in 0..200_000 {
+            let rows = FourRows {
+                beta: [0; 4].map(|_| value(4.0)),
+                gamma: [0; 4].map(|_| value(4.0)),
+            };
+            let edges = [0; 3].map(|_| EdgeBound::new(value(0.1)));
+            let min_x = ceil_fast(value(400.0)).max(0.0);
+            let max_x = floor_fast(value(800.0)).min(351.0);
+            let fast = rows.bounds(&edges, min_x, max_x);
+            let slow = rows.bounds_one_by_one(&edges, min_x, max_x);
+            for j in 0..4 {
+                for (f, s) in [(fast.0[j], slow.0[j]), (fast.1[j], slow.1[j])] {
+                    assert!(!s.is_nan(), "a bound is NaN");
+                    assert_eq!(f.to_bits(), s.to_bits(), "{rows:?} {edges:?} lane {j}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn fast_floor_and_ceil_equal_the_library_ones() {
