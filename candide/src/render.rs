@@ -276,7 +276,29 @@ impl Renderer {
                 got: source.len(),
             });
         }
-        out.clone_from(reference);
+        let vertices = drawn_vertices(source, target);
+        let (skirt, ring_2_follows) = if self.skirt {
+            self.skirt_triangles(&vertices)
+        } else {
+            (Vec::new(), false)
+        };
+        // Only where ring 2 follows the head can the reference's face show behind it:
+        // everywhere else the picture starts from the reference itself.
+        if !ring_2_follows {
+            out.clone_from(reference);
+        } else if let Some(texture) = prepared {
+            let outline: Vec<f32> = self
+                .outline
+                .iter()
+                .filter_map(|&i| source.get(i as usize))
+                .flat_map(|p| [p.x as f32, p.y as f32])
+                .collect();
+            let background =
+                texture.cleared_background(&outline, || self.cleared_background(reference, source));
+            out.clone_from(&background);
+        } else {
+            *out = self.cleared_background(reference, source);
+        }
         if let Some(m) = mask.as_deref_mut() {
             if m.width != w || m.height != h {
                 *m = Mask::new(w, h);
@@ -305,7 +327,6 @@ impl Renderer {
             }
         }
 
-        let vertices = drawn_vertices(source, target);
         self.creases.clear();
         if self.closing_lids {
             self.lid_source.clear();
@@ -319,11 +340,6 @@ impl Renderer {
         let lids = self.closing_lids.then_some(&self.lids);
         let creases = &self.creases;
         let mouth = self.mouth_fan(&vertices);
-        let skirt = if self.skirt {
-            self.skirt_triangles(&vertices)
-        } else {
-            Vec::new()
-        };
 
         // Chroma grid coordinates: c = (luma − offset) / 2.
         let (ox, oy) = self.siting.offset();
@@ -424,15 +440,48 @@ impl Renderer {
         Ok(())
     }
 
+    /// `reference` with its face and hair (up to halfway from the skirt's ring 1 to its
+    /// ring 2; `source`: the vertices' positions in it) filled in from the background
+    /// around them: what a head that moved far from its reference pose uncovers, where
+    /// the reference's own face must not show a second time.
+    fn cleared_background(&self, reference: &Frame, source: &[DVec2]) -> Frame {
+        let mut background = reference.clone();
+        let n = self.outline.len();
+        let ring: Vec<(f32, f32)> = self
+            .outline
+            .iter()
+            .filter_map(|&i| source.get(i as usize))
+            .map(|p| (p.x as f32, p.y as f32))
+            .collect();
+        if n < 3 || ring.len() != n || ring.iter().any(|p| !(p.0.is_finite() && p.1.is_finite())) {
+            return background;
+        }
+        let (cx, cy) = ring.iter().fold((0.0, 0.0), |(x, y), p| {
+            (x + p.0 / n as f32, y + p.1 / n as f32)
+        });
+        let reach = 1.0 + BACKGROUND_REACH;
+        let polygon: Vec<(f32, f32)> = ring
+            .iter()
+            .map(|p| (cx + reach * (p.0 - cx), cy + reach * (p.1 - cy)))
+            .collect();
+        let (ox, oy) = self.siting.offset();
+        let Frame { y, u, v } = &mut background;
+        fill_polygon(y, &polygon, (0.0, 0.0, 1.0));
+        fill_polygon(u, &polygon, (ox, oy, 0.5));
+        fill_polygon(v, &polygon, (ox, oy, 0.5));
+        background
+    }
+
     /// The skirt's triangles: ring 1 at 20 % beyond the outline (about the mesh's
     /// centre in the reference) moves with the outline (the hairline, ears and jaw
     /// line go with the head: a still portrait moved by a similarity warp decodes at
     /// its frame 0's face PSNR, where following by 70 % lost 5 dB at CIF), ring 2 at 80 %
-    /// stays still; both sit behind the face so the face wins the depth test.
-    fn skirt_triangles(&self, vertices: &[Vertex]) -> Vec<[Vertex; 3]> {
+    /// stays still (see below for a head far from its reference pose); both sit behind
+    /// the face so the face wins the depth test. Also whether ring 2 follows the head.
+    fn skirt_triangles(&self, vertices: &[Vertex]) -> (Vec<[Vertex; 3]>, bool) {
         let n = self.outline.len();
         if n < 3 {
-            return Vec::new();
+            return (Vec::new(), false);
         }
         let ring: Vec<Vertex> = self.outline.iter().map(|&i| vertices[i as usize]).collect();
         let (mut cx, mut cy) = (0.0f32, 0.0f32);
@@ -450,8 +499,31 @@ impl Renderer {
                 sy,
             }
         };
-        let inner: Vec<Vertex> = ring.iter().map(|v| expand(v, 0.2, 1.0, 1.01)).collect();
-        let outer: Vec<Vertex> = ring.iter().map(|v| expand(v, 0.8, 0.0, 1.02)).collect();
+        let inner: Vec<Vertex> = ring
+            .iter()
+            .map(|v| expand(v, SKIRT_INNER, 1.0, 1.01))
+            .collect();
+        // Ring 2 stays still while the head moves less than SKIRT_SLACK of the band
+        // between the rings; beyond, it follows the excess, so that the band is never
+        // folded over (nor stretched past 1 + SKIRT_SLACK times its width): a head far
+        // from its reference pose dragged the background across the frame, and the
+        // reference's own face shows nowhere (the texture's background has it cleared).
+        let mut follows = false;
+        let outer: Vec<Vertex> = ring
+            .iter()
+            .map(|v| {
+                let moved = (v.x - v.sx).hypot(v.y - v.sy);
+                let slack =
+                    SKIRT_SLACK * (SKIRT_OUTER - SKIRT_INNER) * (v.sx - cx).hypot(v.sy - cy);
+                let follow = if moved > slack {
+                    follows = true;
+                    1.0 - slack / moved
+                } else {
+                    0.0
+                };
+                expand(v, SKIRT_OUTER, follow, 1.02)
+            })
+            .collect();
         let mut tris = Vec::with_capacity(4 * n);
         for k in 0..n {
             let m = (k + 1) % n;
@@ -460,7 +532,7 @@ impl Renderer {
             tris.push([inner[k], inner[m], outer[k]]);
             tris.push([inner[m], outer[m], outer[k]]);
         }
-        tris
+        (tris, follows)
     }
 
     /// The fan that fills the mouth slit, and whether to texture it from the reference.
@@ -524,6 +596,107 @@ fn drawn_vertices(source: &[DVec2], target: &[ImagePoint]) -> Vec<Vertex> {
             sy: s.y as f32,
         })
         .collect()
+}
+
+/// The skirt's rings, beyond the outline by these fractions of its reach from the
+/// mesh's centre.
+const SKIRT_INNER: f32 = 0.2;
+const SKIRT_OUTER: f32 = 0.8;
+/// How far (a fraction of the band between the rings) the head moves before ring 2
+/// follows it.
+const SKIRT_SLACK: f32 = 1.0;
+/// The cleared background reaches halfway from ring 1 to ring 2: past the hair.
+const BACKGROUND_REACH: f32 = 0.5;
+
+/// Fills the inside of `polygon` (luma pels, star-shaped about its first point's
+/// centre; mapped to this plane by (x − ox)·scale) from the plane around it.
+fn fill_polygon(plane: &mut Plane, polygon: &[(f32, f32)], (ox, oy, scale): (f32, f32, f32)) {
+    let (w, h) = (plane.width, plane.height);
+    let corners: Vec<(f32, f32)> = polygon
+        .iter()
+        .map(|&(x, y)| ((x - ox) * scale, (y - oy) * scale))
+        .collect();
+    let n = corners.len() as f32;
+    let centre = corners
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p.0 / n, y + p.1 / n));
+    let mut hole = vec![false; w * h];
+    for (k, &a) in corners.iter().enumerate() {
+        let b = corners[(k + 1) % corners.len()];
+        scan_triangle([centre, a, b], w, h, |x, y, _, _| hole[y * w + x] = true);
+    }
+    fill_holes(plane, &hole);
+}
+
+/// Push-pull: each hole pixel takes the mean of the known pixels around it, coarser
+/// and coarser until there are some (a smooth fill, in a few passes over the plane).
+fn fill_holes(plane: &mut Plane, hole: &[bool]) {
+    let (w, h) = (plane.width, plane.height);
+    if w == 0 || h == 0 || !hole.contains(&false) || !hole.contains(&true) {
+        return;
+    }
+    // Level 0: each pixel's value and weight (1 known, 0 a hole); each level above,
+    // the weighted mean of its 2 × 2 children.
+    let mut levels: Vec<(usize, usize, Vec<f32>, Vec<f32>)> = vec![(
+        w,
+        h,
+        plane.data.iter().map(|&v| v as f32).collect(),
+        hole.iter()
+            .map(|&in_hole| if in_hole { 0.0 } else { 1.0 })
+            .collect(),
+    )];
+    while let Some((lw, lh, values, weights)) = levels.last() {
+        if weights.iter().all(|&wt| wt > 0.0) || (*lw == 1 && *lh == 1) {
+            break;
+        }
+        let (pw, ph) = (lw.div_ceil(2), lh.div_ceil(2));
+        let mut pv = vec![0.0f32; pw * ph];
+        let mut pwt = vec![0.0f32; pw * ph];
+        for y in 0..*lh {
+            for x in 0..*lw {
+                let (i, p) = (y * lw + x, (y / 2) * pw + x / 2);
+                pv[p] += weights[i] * values[i];
+                pwt[p] += weights[i];
+            }
+        }
+        for (v, &wt) in pv.iter_mut().zip(&pwt) {
+            if wt > 0.0 {
+                *v /= wt;
+            }
+        }
+        levels.push((pw, ph, pv, pwt));
+    }
+    // Down again: a pixel without weight takes its parent level's value there,
+    // interpolated bilinearly (a parent covers 2 × 2 pixels: no blocks).
+    for l in (0..levels.len() - 1).rev() {
+        let (upper, lower) = levels.split_at_mut(l + 1);
+        let (lw, lh, values, weights) = &mut upper[l];
+        let (pw, ph, parent, _) = &lower[0];
+        let (pw, ph) = (*pw, *ph);
+        let at = |x: usize, y: usize| parent[y.min(ph - 1) * pw + x.min(pw - 1)];
+        for y in 0..*lh {
+            let py = ((y as f32 + 0.5) * 0.5 - 0.5).clamp(0.0, (ph - 1) as f32);
+            let (y0, fy) = (py as usize, py - py.floor());
+            for x in 0..*lw {
+                let i = y * *lw + x;
+                if weights[i] > 0.0 {
+                    continue;
+                }
+                let px = ((x as f32 + 0.5) * 0.5 - 0.5).clamp(0.0, (pw - 1) as f32);
+                let (x0, fx) = (px as usize, px - px.floor());
+                let top = at(x0, y0) + (at(x0 + 1, y0) - at(x0, y0)) * fx;
+                let bottom = at(x0, y0 + 1) + (at(x0 + 1, y0 + 1) - at(x0, y0 + 1)) * fx;
+                values[i] = top + (bottom - top) * fy;
+                weights[i] = 1.0;
+            }
+        }
+    }
+    let values = &levels[0].2;
+    for ((out, &v), &in_hole) in plane.data.iter_mut().zip(values).zip(hole) {
+        if in_hole {
+            *out = (v + 0.5) as u8;
+        }
+    }
 }
 
 /// One row of a triangle's pixels: `y`, the columns `first..=last`, and the

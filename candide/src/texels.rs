@@ -10,6 +10,7 @@
 //! the tests compare the two on every pixel.
 
 use crate::frame::{Frame, Plane};
+use std::sync::{Arc, Mutex};
 
 /// Each texel's bilinear neighbourhood in one word: its bytes (little-endian) are the
 /// texel, the next one, the one a row below and the next after that, 0 past the end
@@ -53,9 +54,13 @@ impl QuadPlane {
 /// frames are textured with): the frame and each plane's look-up quads. Drawing from
 /// it gives the same pictures as drawing from the frame, faster (on x86-64; elsewhere
 /// the quads are not read).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug)]
 pub struct Texture {
     frame: Frame,
+    /// The frame with its face and hair filled in from around them, made the first
+    /// time a picture needs it (see `Renderer::render_from`), for the face outline's
+    /// positions in the frame it was made for.
+    background: Mutex<Option<(Vec<f32>, Arc<Frame>)>>,
     pub(crate) y: QuadPlane,
     pub(crate) u: QuadPlane,
     pub(crate) v: QuadPlane,
@@ -69,11 +74,54 @@ impl Texture {
             u: QuadPlane::new(&frame.u),
             v: QuadPlane::new(&frame.v),
             frame,
+            background: Mutex::new(None),
         }
     }
 
     pub fn frame(&self) -> &Frame {
         &self.frame
+    }
+
+    /// The frame with the face at `outline` (its positions, x and y) cleared, `clear`
+    /// making it when the last one was for another outline.
+    pub(crate) fn cleared_background(
+        &self,
+        outline: &[f32],
+        clear: impl FnOnce() -> Frame,
+    ) -> Arc<Frame> {
+        // A poisoned lock only means a panic elsewhere mid-update: the cache is remade.
+        let mut cached = self
+            .background
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        match &*cached {
+            Some((key, frame)) if key.as_slice() == outline => frame.clone(),
+            _ => {
+                let frame = Arc::new(clear());
+                *cached = Some((outline.to_vec(), frame.clone()));
+                frame
+            }
+        }
+    }
+}
+
+/// A copy prepares nothing again, and makes its own cleared background when needed.
+impl Clone for Texture {
+    fn clone(&self) -> Texture {
+        Texture {
+            frame: self.frame.clone(),
+            background: Mutex::new(None),
+            y: self.y.clone(),
+            u: self.u.clone(),
+            v: self.v.clone(),
+        }
+    }
+}
+
+/// Two textures are equal when they draw the same pictures: the same frame.
+impl PartialEq for Texture {
+    fn eq(&self, other: &Texture) -> bool {
+        self.frame == other.frame
     }
 }
 

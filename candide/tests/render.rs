@@ -438,3 +438,95 @@ fn closing_lids_leave_an_open_eye_alone() {
     // The eyeball's depth bias changes no visible pixel where no lid passes over it.
     assert_eq!(plain, lids);
 }
+
+/// A head moved far from its reference pose: the reference's own face must not show a
+/// second time where it was, and the skirt must not drag it across the frame. Ring 2
+/// follows the head past the skirt's slack, and what it uncovers is the background
+/// around the face, filled in.
+#[test]
+fn a_head_far_from_its_reference_pose_leaves_no_second_face() {
+    let (w, h) = (176, 144);
+    let (model, camera, base) = setup(w, h);
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let source: Vec<DVec2> = face.project_positions(&camera, &base).unwrap();
+    let outline: Vec<DVec2> = model.boundary_loops[0]
+        .iter()
+        .map(|&i| source[i as usize])
+        .collect();
+    let centre = outline.iter().sum::<DVec2>() / outline.len() as f64;
+    // The reference: a flat background (60) and a bright face (220) out to 1.4 times
+    // the outline's reach, in all three planes.
+    let inside = |p: DVec2| {
+        let q = centre + (p - centre) / 1.4;
+        let mut odd = false;
+        for (k, a) in outline.iter().enumerate() {
+            let b = outline[(k + 1) % outline.len()];
+            if (a.y > q.y) != (b.y > q.y) && q.x < a.x + (q.y - a.y) / (b.y - a.y) * (b.x - a.x) {
+                odd = !odd;
+            }
+        }
+        odd
+    };
+    let mut reference = Frame::filled(w, h, 60, 60, 60);
+    for y in 0..h {
+        for x in 0..w {
+            if inside(DVec2::new(x as f64, y as f64)) {
+                reference.y.data[y * w + x] = 220;
+                let (cx, cy) = (x / 2, y / 2);
+                reference.u.data[cy * reference.u.width + cx] = 220;
+                reference.v.data[cy * reference.v.width + cx] = 220;
+            }
+        }
+    }
+    let mut moved = base.clone();
+    let mut renderer = Renderer::new(&model, w, h, ChromaSiting::Center);
+    let texture = Texture::new(reference.clone());
+    let mut out = reference.clone();
+    let mut far = 0;
+    let bright = |f: &Frame| f.y.data.iter().filter(|&&v| v > 140).count();
+    for step in [0.0, 20.0, 70.0, 75.0] {
+        moved.pose.translation.x = base.pose.translation.x + step;
+        let target = face.project_state(&camera, &moved).unwrap();
+        let now = model.boundary_loops[0]
+            .iter()
+            .map(|&i| target[i as usize].position)
+            .sum::<DVec2>()
+            / outline.len() as f64;
+        renderer
+            .render_texture(&texture, &source, &target, &mut out, None)
+            .unwrap();
+        let (x, y) = (centre.x.round() as usize, centre.y.round() as usize);
+        let shift = now.x - centre.x;
+        if shift < 1.0 {
+            // Not moved: the face is drawn where it was.
+            assert_eq!(out.y.get(x, y), 220);
+            continue;
+        }
+        // The face's own width (its outline's extent) beside the shift.
+        let width = outline.iter().map(|p| p.x).fold(f64::MIN, f64::max)
+            - outline.iter().map(|p| p.x).fold(f64::MAX, f64::min);
+        if shift > 1.4 * width {
+            far += 1;
+            // The old place of the face is the background again, in every plane.
+            for (what, v) in [
+                ("Y", out.y.get(x, y)),
+                ("U", out.u.get(x / 2, y / 2)),
+                ("V", out.v.get(x / 2, y / 2)),
+            ] {
+                assert!(
+                    v.abs_diff(60) <= 20,
+                    "{what} {v} at the old face centre with the head {shift:.0} pels away"
+                );
+            }
+            // The face moved whole: no more of the picture is face than in the reference
+            // (a skirt held at its reference place smeared it over the gap).
+            assert!(
+                bright(&out) <= bright(&reference) + bright(&reference) / 10,
+                "{} face pixels drawn, the reference has {}",
+                bright(&out),
+                bright(&reference)
+            );
+        }
+    }
+    assert!(far >= 2, "the head never moved far");
+}
