@@ -287,11 +287,14 @@ impl Renderer {
         if !ring_2_follows {
             out.clone_from(reference);
         } else if let Some(texture) = prepared {
+            // The cleared planes depend on the outline's place and the chroma siting.
+            let (ox, oy) = self.siting.offset();
             let outline: Vec<f32> = self
                 .outline
                 .iter()
                 .filter_map(|&i| source.get(i as usize))
                 .flat_map(|p| [p.x as f32, p.y as f32])
+                .chain([ox, oy])
                 .collect();
             let background =
                 texture.cleared_background(&outline, || self.cleared_background(reference, source));
@@ -505,16 +508,19 @@ impl Renderer {
             .collect();
         // Ring 2 stays still while the head moves less than SKIRT_SLACK of the band
         // between the rings; beyond, it follows the excess, so that the band is never
-        // folded over (nor stretched past 1 + SKIRT_SLACK times its width): a head far
-        // from its reference pose dragged the background across the frame, and the
-        // reference's own face shows nowhere (the texture's background has it cleared).
+        // folded over (nor stretched past 1 + SKIRT_SLACK times its width). A ring 2
+        // held still under a head far from its reference pose dragged the background
+        // across the frame; where the following ring uncovers the reference's own face,
+        // the picture starts from the background with it cleared (`render_from`).
         let mut follows = false;
         let outer: Vec<Vertex> = ring
             .iter()
             .map(|v| {
-                let moved = (v.x - v.sx).hypot(v.y - v.sy);
-                let slack =
-                    SKIRT_SLACK * (SKIRT_OUTER - SKIRT_INNER) * (v.sx - cx).hypot(v.sy - cy);
+                // Square roots, not `hypot` (libm's, which may round otherwise elsewhere):
+                // both ends must take the same branch and draw the same ring.
+                let moved = ((v.x - v.sx) * (v.x - v.sx) + (v.y - v.sy) * (v.y - v.sy)).sqrt();
+                let reach = ((v.sx - cx) * (v.sx - cx) + (v.sy - cy) * (v.sy - cy)).sqrt();
+                let slack = SKIRT_SLACK * (SKIRT_OUTER - SKIRT_INNER) * reach;
                 let follow = if moved > slack {
                     follows = true;
                     1.0 - slack / moved
@@ -603,13 +609,14 @@ fn drawn_vertices(source: &[DVec2], target: &[ImagePoint]) -> Vec<Vertex> {
 const SKIRT_INNER: f32 = 0.2;
 const SKIRT_OUTER: f32 = 0.8;
 /// How far (a fraction of the band between the rings) the head moves before ring 2
-/// follows it.
+/// follows it. At most 1, or the band folds over before ring 2 moves.
 const SKIRT_SLACK: f32 = 1.0;
 /// The cleared background reaches halfway from ring 1 to ring 2: past the hair.
-const BACKGROUND_REACH: f32 = 0.5;
+const BACKGROUND_REACH: f32 = (SKIRT_INNER + SKIRT_OUTER) / 2.0;
 
-/// Fills the inside of `polygon` (luma pels, star-shaped about its first point's
-/// centre; mapped to this plane by (x − ox)·scale) from the plane around it.
+/// Fills the inside of `polygon` (luma pels, mapped to this plane by (x − ox)·scale)
+/// from the plane around it. The inside is the fan of triangles from the corners' mean:
+/// the polygon itself where it is star-shaped about it (the outline is), more where not.
 fn fill_polygon(plane: &mut Plane, polygon: &[(f32, f32)], (ox, oy, scale): (f32, f32, f32)) {
     let (w, h) = (plane.width, plane.height);
     let corners: Vec<(f32, f32)> = polygon
@@ -632,7 +639,12 @@ fn fill_polygon(plane: &mut Plane, polygon: &[(f32, f32)], (ox, oy, scale): (f32
 /// and coarser until there are some (a smooth fill, in a few passes over the plane).
 fn fill_holes(plane: &mut Plane, hole: &[bool]) {
     let (w, h) = (plane.width, plane.height);
-    if w == 0 || h == 0 || !hole.contains(&false) || !hole.contains(&true) {
+    if w == 0 || h == 0 || !hole.contains(&true) {
+        return;
+    }
+    if !hole.contains(&false) {
+        // A face over the whole frame leaves nothing around it: mid-grey, not the face.
+        plane.data.fill(128);
         return;
     }
     // Level 0: each pixel's value and weight (1 known, 0 a hole); each level above,
@@ -676,14 +688,15 @@ fn fill_holes(plane: &mut Plane, hole: &[bool]) {
         let at = |x: usize, y: usize| parent[y.min(ph - 1) * pw + x.min(pw - 1)];
         for y in 0..*lh {
             let py = ((y as f32 + 0.5) * 0.5 - 0.5).clamp(0.0, (ph - 1) as f32);
-            let (y0, fy) = (py as usize, py - py.floor());
+            // py ≥ 0: truncation is the floor (no libm call).
+            let (y0, fy) = (py as usize, py - (py as usize) as f32);
             for x in 0..*lw {
                 let i = y * *lw + x;
                 if weights[i] > 0.0 {
                     continue;
                 }
                 let px = ((x as f32 + 0.5) * 0.5 - 0.5).clamp(0.0, (pw - 1) as f32);
-                let (x0, fx) = (px as usize, px - px.floor());
+                let (x0, fx) = (px as usize, px - (px as usize) as f32);
                 let top = at(x0, y0) + (at(x0 + 1, y0) - at(x0, y0)) * fx;
                 let bottom = at(x0, y0 + 1) + (at(x0 + 1, y0 + 1) - at(x0, y0 + 1)) * fx;
                 values[i] = top + (bottom - top) * fy;
@@ -903,8 +916,9 @@ mod four_rows {
     use super::{EdgeBound, FourRows, EDGE_EPS};
     use core::arch::x86_64::*;
 
-    /// `(v as i32) as f32` of each lane: NaN gives 0, 2³¹ and over 2³¹ (cvttps2dq
-    /// gives i32::MIN for both; below −2³¹ that is the cast's value too).
+    /// `(v as i32) as f32` of each lane, the cast's saturation included: NaN gives 0,
+    /// and 2³¹ and over give 2³¹ (cvttps2dq gives i32::MIN for both, fixed here; at
+    /// −2³¹ and below, i32::MIN is the cast's value too).
     #[target_feature(enable = "sse2")]
     #[inline]
     fn truncated(v: __m128) -> __m128 {

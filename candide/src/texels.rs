@@ -82,14 +82,15 @@ impl Texture {
         &self.frame
     }
 
-    /// The frame with the face at `outline` (its positions, x and y) cleared, `clear`
-    /// making it when the last one was for another outline.
+    /// The frame with the face at `outline` cleared (the key: its positions, x and y,
+    /// and whatever else the clearing depends on), `clear` making it when the last one
+    /// was for another key.
     pub(crate) fn cleared_background(
         &self,
         outline: &[f32],
         clear: impl FnOnce() -> Frame,
     ) -> Arc<Frame> {
-        // A poisoned lock only means a panic elsewhere mid-update: the cache is remade.
+        // A poisoned lock holds a whole entry still (it is replaced only once made).
         let mut cached = self
             .background
             .lock()

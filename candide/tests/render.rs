@@ -497,7 +497,7 @@ fn a_head_far_from_its_reference_pose_leaves_no_second_face() {
             .unwrap();
         let (x, y) = (centre.x.round() as usize, centre.y.round() as usize);
         let shift = now.x - centre.x;
-        if shift < 1.0 {
+        if shift.abs() < 1.0 {
             // Not moved: the face is drawn where it was.
             assert_eq!(out.y.get(x, y), 220);
             continue;
@@ -529,4 +529,31 @@ fn a_head_far_from_its_reference_pose_leaves_no_second_face() {
         }
     }
     assert!(far >= 2, "the head never moved far");
+}
+
+/// A prepared texture drawn by renderers of two chroma sitings gives each the picture
+/// it draws from the frame: the cleared background is made for the siting drawing it.
+#[test]
+fn a_cleared_background_is_made_for_the_siting_drawing_it() {
+    let (w, h) = (176, 144);
+    let (model, camera, base) = setup(w, h);
+    let reference = texture(w, h);
+    let prepared = Texture::new(reference.clone());
+    let face = ShapedFace::new(&model, &base.shape).unwrap();
+    let source: Vec<DVec2> = face.project_positions(&camera, &base).unwrap();
+    let mut far = base.clone();
+    far.pose.translation.x += 75.0;
+    let target = face.project_state(&camera, &far).unwrap();
+    for siting in [ChromaSiting::Center, ChromaSiting::Left, ChromaSiting::Center] {
+        let mut renderer = Renderer::new(&model, w, h, siting);
+        let (mut from_frame, mut from_texture) = (reference.clone(), reference.clone());
+        renderer
+            .render(&reference, &source, &target, &mut from_frame, None)
+            .unwrap();
+        renderer
+            .render_texture(&prepared, &source, &target, &mut from_texture, None)
+            .unwrap();
+        assert!(from_frame == from_texture, "{siting:?}");
+        assert!(from_frame != reference, "nothing drawn");
+    }
 }
