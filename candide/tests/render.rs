@@ -544,7 +544,11 @@ fn a_cleared_background_is_made_for_the_siting_drawing_it() {
     let mut far = base.clone();
     far.pose.translation.x += 75.0;
     let target = face.project_state(&camera, &far).unwrap();
-    for siting in [ChromaSiting::Center, ChromaSiting::Left, ChromaSiting::Center] {
+    for siting in [
+        ChromaSiting::Center,
+        ChromaSiting::Left,
+        ChromaSiting::Center,
+    ] {
         let mut renderer = Renderer::new(&model, w, h, siting);
         let (mut from_frame, mut from_texture) = (reference.clone(), reference.clone());
         renderer
