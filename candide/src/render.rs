@@ -286,21 +286,29 @@ impl Renderer {
         // everywhere else the picture starts from the reference itself.
         if !ring_2_follows {
             out.clone_from(reference);
-        } else if let Some(texture) = prepared {
-            // The cleared planes depend on the outline's place and the chroma siting.
-            let (ox, oy) = self.siting.offset();
-            let outline: Vec<f32> = self
+        } else {
+            let ring: Vec<(f32, f32)> = self
                 .outline
                 .iter()
                 .filter_map(|&i| source.get(i as usize))
-                .flat_map(|p| [p.x as f32, p.y as f32])
-                .chain([ox, oy])
+                .map(|p| (p.x as f32, p.y as f32))
                 .collect();
-            let background =
-                texture.cleared_background(&outline, || self.cleared_background(reference, source));
-            out.clone_from(&background);
-        } else {
-            *out = self.cleared_background(reference, source);
+            match prepared {
+                Some(texture) => {
+                    // The cleared planes depend on the outline's place and the chroma siting.
+                    let (ox, oy) = self.siting.offset();
+                    let key: Vec<f32> = ring
+                        .iter()
+                        .flat_map(|&(x, y)| [x, y])
+                        .chain([ox, oy])
+                        .collect();
+                    let background = texture
+                        .cleared_background(&key, || self.cleared_background(reference, &ring));
+                    out.clone_from(&background);
+                }
+                // Drawn from a frame, not a prepared texture: nothing to keep it in.
+                None => *out = self.cleared_background(reference, &ring),
+            }
         }
         if let Some(m) = mask.as_deref_mut() {
             if m.width != w || m.height != h {
@@ -444,24 +452,16 @@ impl Renderer {
     }
 
     /// `reference` with its face and hair (up to halfway from the skirt's ring 1 to its
-    /// ring 2; `source`: the vertices' positions in it) filled in from the background
+    /// ring 2; `ring`: the outline's positions in it) filled in from the background
     /// around them: what a head that moved far from its reference pose uncovers, where
     /// the reference's own face must not show a second time.
-    fn cleared_background(&self, reference: &Frame, source: &[DVec2]) -> Frame {
+    fn cleared_background(&self, reference: &Frame, ring: &[(f32, f32)]) -> Frame {
         let mut background = reference.clone();
         let n = self.outline.len();
-        let ring: Vec<(f32, f32)> = self
-            .outline
-            .iter()
-            .filter_map(|&i| source.get(i as usize))
-            .map(|p| (p.x as f32, p.y as f32))
-            .collect();
         if n < 3 || ring.len() != n || ring.iter().any(|p| !(p.0.is_finite() && p.1.is_finite())) {
             return background;
         }
-        let (cx, cy) = ring.iter().fold((0.0, 0.0), |(x, y), p| {
-            (x + p.0 / n as f32, y + p.1 / n as f32)
-        });
+        let (cx, cy) = mean(ring.iter().copied());
         let reach = 1.0 + BACKGROUND_REACH;
         let polygon: Vec<(f32, f32)> = ring
             .iter()
@@ -487,11 +487,7 @@ impl Renderer {
             return (Vec::new(), false);
         }
         let ring: Vec<Vertex> = self.outline.iter().map(|&i| vertices[i as usize]).collect();
-        let (mut cx, mut cy) = (0.0f32, 0.0f32);
-        for v in &ring {
-            cx += v.sx / n as f32;
-            cy += v.sy / n as f32;
-        }
+        let (cx, cy) = mean(ring.iter().map(|v| (v.sx, v.sy)));
         let expand = |v: &Vertex, reach: f32, follow: f32, depth: f32| {
             let (sx, sy) = (v.sx + reach * (v.sx - cx), v.sy + reach * (v.sy - cy));
             Vertex {
@@ -614,6 +610,13 @@ const SKIRT_SLACK: f32 = 1.0;
 /// The cleared background reaches halfway from ring 1 to ring 2: past the hair.
 const BACKGROUND_REACH: f32 = (SKIRT_INNER + SKIRT_OUTER) / 2.0;
 
+/// The mean of points, summed as each one's share (x / n) in order: the skirt's
+/// centre and the cleared background's are the same to the bit.
+fn mean(points: impl ExactSizeIterator<Item = (f32, f32)>) -> (f32, f32) {
+    let n = points.len() as f32;
+    points.fold((0.0, 0.0), |(x, y), p| (x + p.0 / n, y + p.1 / n))
+}
+
 /// Fills the inside of `polygon` (luma pels, mapped to this plane by (x − ox)·scale)
 /// from the plane around it. The inside is the fan of triangles from the corners' mean:
 /// the polygon itself where it is star-shaped about it (the outline is), more where not.
@@ -623,10 +626,7 @@ fn fill_polygon(plane: &mut Plane, polygon: &[(f32, f32)], (ox, oy, scale): (f32
         .iter()
         .map(|&(x, y)| ((x - ox) * scale, (y - oy) * scale))
         .collect();
-    let n = corners.len() as f32;
-    let centre = corners
-        .iter()
-        .fold((0.0, 0.0), |(x, y), p| (x + p.0 / n, y + p.1 / n));
+    let centre = mean(corners.iter().copied());
     let mut hole = vec![false; w * h];
     for (k, &a) in corners.iter().enumerate() {
         let b = corners[(k + 1) % corners.len()];
