@@ -106,10 +106,12 @@ impl Default for DenseOptions {
     fn default() -> Self {
         DenseOptions {
             levels: 0,
-            // Fewer were measured: 3 coarse iterations cost up to 0.3 dB at 300 bit/s on
-            // the shared sequences; 3 fine ones kept their face PSNR but left the
-            // point-sampled synthetic eyelid at 0.035 mean error.
-            iterations_coarse: 6,
+            // 3 fine iterations kept the face PSNR but left the point-sampled synthetic
+            // eyelid at 0.035 mean error. 3 coarse ones (once a step's motion is the one
+            // applied, see `step`): 0.89 of deadline_qcif's encode instructions, the
+            // shared sequences' face PSNR over five texture shares −0.14 to +0.31 dB
+            // (before that fix they had cost up to 0.3 dB at 300 bit/s).
+            iterations_coarse: 3,
             iterations_fine: 4,
             // Measured: 0.81 of the encode time of deadline_qcif; without texture patches
             // (whose schedule makes every cell swing by ±0.3 dB for any change) the face
@@ -418,8 +420,20 @@ impl DenseEstimator {
             }
         }
         let minus_g: Vec<f64> = g.iter().map(|v| -v).collect();
-        let delta = solve_spd(&h, &minus_g, np)?;
+        let mut delta = solve_spd(&h, &minus_g, np)?;
+        let values_before: Vec<f64> = self
+            .basis
+            .channels
+            .iter()
+            .map(|channel| channel.value(&self.state))
+            .collect();
         apply_step(&mut self.state, &self.basis, &delta[..n]);
+        // The step's motion is the one applied: a unit held at its bound moves less than
+        // the solve asked (measured: the jaw pushed against 1 kept a coarse level of
+        // deadline_qcif iterating to its cap on 535 of its 1374 frames).
+        for (k, (channel, before)) in self.basis.channels.iter().zip(values_before).enumerate() {
+            delta[6 + k] = channel.value(&self.state) - before;
+        }
         if self.options.photometric {
             self.gain = (self.gain + delta[n]).clamp(0.5, 2.0);
             self.offset = (self.offset + delta[n + 1]).clamp(-80.0, 80.0);
@@ -914,7 +928,7 @@ impl MotionEstimator for DenseEstimator {
             };
             // A coarse level only brings the face within the finest level's reach: once
             // its step moves the face by less than `coarse_stop_motion` pixels the finest
-            // level does the rest (measured: 6 coarse iterations at the cost of 3, the
+            // level does the rest (measured when the cap was 6: the cost of 3 then, the
             // same face PSNR at 300-2000 bit/s).
             // The finest level runs all its iterations: stopping it once a step moved
             // the face by less than half the quantiser's finest step saved 1 % and lost
