@@ -647,18 +647,18 @@ impl DenseEstimator {
                 if !reference.contains(u, v, 1.0) {
                     continue;
                 }
-                let texel = reference.sample(u, v);
-                // ∇R = Mᵀ ∇T (M maps the frame's pixel offsets to the reference's).
-                let rx = m[0] * texel.gx + m[2] * texel.gy;
-                let ry = m[1] * texel.gx + m[3] * texel.gy;
                 // Catmull-Rom: a bilinear look-up blurs by up to half a pixel, as much as
                 // an eyelid moves per 0.3 unit at QCIF, and the blur varies with the
                 // sub-pixel phase (it biased the lids by 0.03-0.1).
-                let value = if area_sampling {
-                    reference.value_cubic(u, v)
+                let texel = if area_sampling {
+                    reference.sample_with_cubic_value(u, v)
                 } else {
-                    texel.value
+                    reference.sample(u, v)
                 };
+                let value = texel.value;
+                // ∇R = Mᵀ ∇T (M maps the frame's pixel offsets to the reference's).
+                let rx = m[0] * texel.gx + m[2] * texel.gy;
+                let ry = m[1] * texel.gx + m[3] * texel.gy;
                 let r = image.value[i] - (gain * value + offset);
                 self.residuals.push(r.abs());
                 // ∂(g·R)/∂p = g·(∇R·motion).

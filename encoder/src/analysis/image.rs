@@ -22,6 +22,17 @@ pub struct Sample {
     pub gy: f32,
 }
 
+/// Bilinear weights (w00, w10, w01, w11) at fractional offsets (fx, fy).
+#[inline(always)]
+fn bilinear_weights(fx: f32, fy: f32) -> [f32; 4] {
+    [
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    ]
+}
+
 impl GradientImage {
     pub fn from_plane(plane: &Plane) -> GradientImage {
         let value: Vec<f32> = plane.data.iter().map(|&v| v as f32).collect();
@@ -145,15 +156,7 @@ impl GradientImage {
         let y0 = truncate_coordinate(y).min(self.height.saturating_sub(2));
         let fx = x - x0 as f32;
         let fy = y - y0 as f32;
-        (
-            y0 * self.width + x0,
-            [
-                (1.0 - fx) * (1.0 - fy),
-                fx * (1.0 - fy),
-                (1.0 - fx) * fy,
-                fx * fy,
-            ],
-        )
+        (y0 * self.width + x0, bilinear_weights(fx, fy))
     }
 
     #[inline(always)]
@@ -173,6 +176,12 @@ impl GradientImage {
                 gy: 0.0,
             };
         }
+        self.mix_texels(i, w)
+    }
+
+    /// The bilinear mix of value and gradients of the 2x2 texels from index `i`.
+    #[inline(always)]
+    fn mix_texels(&self, i: usize, w: [f32; 4]) -> Sample {
         let j = i + self.width;
         let (a, b, c, d) = (
             self.texels[i],
@@ -186,6 +195,44 @@ impl GradientImage {
             gx: mix(1),
             gy: mix(2),
         }
+    }
+
+    /// [`Self::sample`]'s gradients with [`Self::value_cubic`]'s value, the same numbers,
+    /// the coordinates worked out once for both (the render-and-compare level reads
+    /// both at every sample).
+    #[inline(always)]
+    pub fn sample_with_cubic_value(&self, x: f32, y: f32) -> Sample {
+        let (xi, yi) = (truncate_coordinate(x), truncate_coordinate(y));
+        // Inside by more than a pixel: neither look-up's clamps move (x, y), and both
+        // read from (xi, yi). NaN truncates to 0, which is not inside.
+        if !self.texels.is_empty()
+            && xi >= 1
+            && yi >= 1
+            && xi + 2 < self.width
+            && yi + 2 < self.height
+        {
+            let (fx, fy) = (x - xi as f32, y - yi as f32);
+            let mut sample = self.mix_texels(yi * self.width + xi, bilinear_weights(fx, fy));
+            sample.value = self.cubic_interior(xi, yi, catmull_rom(fx), catmull_rom(fy));
+            return sample;
+        }
+        Sample {
+            value: self.value_cubic(x, y),
+            ..self.sample(x, y)
+        }
+    }
+
+    /// The Catmull-Rom sum of the 4x4 taps around (xi, yi), all inside.
+    #[inline(always)]
+    fn cubic_interior(&self, xi: usize, yi: usize, kx: [f32; 4], ky: [f32; 4]) -> f32 {
+        let w = self.width;
+        let mut sum = 0.0;
+        for (dy, wy) in ky.iter().enumerate() {
+            let start = (yi + dy - 1) * w + xi - 1;
+            let row = &self.value[start..start + 4];
+            sum += wy * (kx[0] * row[0] + kx[1] * row[1] + kx[2] * row[2] + kx[3] * row[3]);
+        }
+        sum
     }
 
     /// Catmull-Rom (bicubic) look-up of the value: far less blur than bilinear.
@@ -205,13 +252,7 @@ impl GradientImage {
         let ky = catmull_rom(y - yi as f32);
         if xi >= 1 && yi >= 1 && xi + 2 < w && yi + 2 < h {
             // Interior: no per-tap clamping.
-            let mut sum = 0.0;
-            for (dy, wy) in ky.iter().enumerate() {
-                let start = (yi + dy - 1) * w + xi - 1;
-                let row = &self.value[start..start + 4];
-                sum += wy * (kx[0] * row[0] + kx[1] * row[1] + kx[2] * row[2] + kx[3] * row[3]);
-            }
-            return sum;
+            return self.cubic_interior(xi, yi, kx, ky);
         }
         let tap = |i: usize, d: usize, n: usize| (i + d).saturating_sub(1).min(n - 1);
         let mut sum = 0.0;
@@ -330,6 +371,29 @@ mod tests {
         // Outside: clamped to the border pixel.
         assert!((image.value_cubic(-5.0, 0.0) - 0.0).abs() < 1e-4);
         assert!((image.value_cubic(100.0, 100.0) - image.value[w * h - 1]).abs() < 1e-4);
+    }
+
+    #[test]
+    fn the_joint_look_up_gives_the_two_look_ups_bits() {
+        let (w, h) = (13, 9);
+        let values: Vec<f32> = (0..w * h).map(|i| ((i * 37 + 11) % 101) as f32).collect();
+        let image = GradientImage::from_values(w, h, values);
+        let mut points = vec![(f32::NAN, 3.0), (2.5, f32::NAN), (-0.5, 2.0)];
+        for k in 0..=60 {
+            for l in 0..=40 {
+                points.push((k as f32 * 0.2 - 0.1, l as f32 * 0.2 + 0.05));
+            }
+        }
+        for (x, y) in points {
+            let joint = image.sample_with_cubic_value(x, y);
+            let bilinear = image.sample(x, y);
+            let bits = |s: Sample| [s.value, s.gx, s.gy].map(f32::to_bits);
+            let expected = Sample {
+                value: image.value_cubic(x, y),
+                ..bilinear
+            };
+            assert_eq!(bits(joint), bits(expected), "at ({x}, {y})");
+        }
     }
 
     #[test]
