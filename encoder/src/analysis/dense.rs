@@ -107,8 +107,8 @@ impl Default for DenseOptions {
         DenseOptions {
             levels: 0,
             // 3 fine iterations kept the face PSNR but left the point-sampled synthetic
-            // eyelid at 0.035 mean error. 3 coarse ones (once a step's motion is the one
-            // applied, see `step`): 0.89 of deadline_qcif's encode instructions, the
+            // eyelid at 0.035 mean error. 3 coarse ones, with `step`'s motion the applied
+            // one: together 0.89 of deadline_qcif's encode instructions, the
             // shared sequences' face PSNR over five texture shares −0.14 to +0.31 dB
             // (before that fix they had cost up to 0.3 dB at 300 bit/s).
             iterations_coarse: 3,
@@ -421,19 +421,11 @@ impl DenseEstimator {
         }
         let minus_g: Vec<f64> = g.iter().map(|v| -v).collect();
         let mut delta = solve_spd(&h, &minus_g, np)?;
-        let values_before: Vec<f64> = self
-            .basis
-            .channels
-            .iter()
-            .map(|channel| channel.value(&self.state))
-            .collect();
-        apply_step(&mut self.state, &self.basis, &delta[..n]);
         // The step's motion is the one applied: a unit held at its bound moves less than
-        // the solve asked (measured: the jaw pushed against 1 kept a coarse level of
-        // deadline_qcif iterating to its cap on 535 of its 1374 frames).
-        for (k, (channel, before)) in self.basis.channels.iter().zip(values_before).enumerate() {
-            delta[6 + k] = channel.value(&self.state) - before;
-        }
+        // the solve asked (measured: with the asked one, a coarse level of deadline_qcif
+        // iterated to the cap of 6 on 535 of its 1374 frames, with the applied one 283:
+        // its jaw pushed against 1 counted as motion).
+        apply_step(&mut self.state, &self.basis, &mut delta[..n]);
         if self.options.photometric {
             self.gain = (self.gain + delta[n]).clamp(0.5, 2.0);
             self.offset = (self.offset + delta[n + 1]).clamp(-80.0, 80.0);
@@ -928,8 +920,8 @@ impl MotionEstimator for DenseEstimator {
             };
             // A coarse level only brings the face within the finest level's reach: once
             // its step moves the face by less than `coarse_stop_motion` pixels the finest
-            // level does the rest (measured when the cap was 6: the cost of 3 then, the
-            // same face PSNR at 300-2000 bit/s).
+            // level does the rest (measured with a cap of 6 and the asked motion: the
+            // cost of 3 iterations, the same face PSNR at 300-2000 bit/s).
             // The finest level runs all its iterations: stopping it once a step moved
             // the face by less than half the quantiser's finest step saved 1 % and lost
             // the track at a hard frame of deadline_qcif.

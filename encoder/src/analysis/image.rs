@@ -197,14 +197,14 @@ impl GradientImage {
         }
     }
 
-    /// [`Self::sample`]'s gradients with [`Self::value_cubic`]'s value, the same numbers,
+    /// [`Self::sample`]'s gradients with [`Self::value_cubic`]'s value, the same bits,
     /// the coordinates worked out once for both (the render-and-compare level reads
-    /// both at every sample).
+    /// both at every sample); (x, y) must be inside (see `contains`).
     #[inline(always)]
     pub fn sample_with_cubic_value(&self, x: f32, y: f32) -> Sample {
         let (xi, yi) = (truncate_coordinate(x), truncate_coordinate(y));
-        // Inside by more than a pixel: neither look-up's clamps move (x, y), and both
-        // read from (xi, yi). NaN truncates to 0, which is not inside.
+        // 1 ≤ x < w − 2 and 1 ≤ y < h − 2 (so w, h ≥ 4): neither look-up's clamps move
+        // (x, y), and both read from (xi, yi). NaN truncates to 0, which is not inside.
         if !self.texels.is_empty()
             && xi >= 1
             && yi >= 1
@@ -373,26 +373,58 @@ mod tests {
         assert!((image.value_cubic(100.0, 100.0) - image.value[w * h - 1]).abs() < 1e-4);
     }
 
+    /// On a grid of fractions, and on the edge cases crossed: whole coordinates at and
+    /// around the interior's ends, beyond the image, infinite, NaN; with and without
+    /// gradients, and on the smallest image with an interior.
     #[test]
     fn the_joint_look_up_gives_the_two_look_ups_bits() {
-        let (w, h) = (13, 9);
-        let values: Vec<f32> = (0..w * h).map(|i| ((i * 37 + 11) % 101) as f32).collect();
-        let image = GradientImage::from_values(w, h, values);
-        let mut points = vec![(f32::NAN, 3.0), (2.5, f32::NAN), (-0.5, 2.0)];
-        for k in 0..=60 {
-            for l in 0..=40 {
-                points.push((k as f32 * 0.2 - 0.1, l as f32 * 0.2 + 0.05));
-            }
-        }
-        for (x, y) in points {
-            let joint = image.sample_with_cubic_value(x, y);
-            let bilinear = image.sample(x, y);
-            let bits = |s: Sample| [s.value, s.gx, s.gy].map(f32::to_bits);
-            let expected = Sample {
-                value: image.value_cubic(x, y),
-                ..bilinear
+        for (w, h) in [(13usize, 9usize), (4, 4)] {
+            let values: Vec<f32> = (0..w * h).map(|i| ((i * 37 + 11) % 101) as f32).collect();
+            let images = [
+                GradientImage::from_values(w, h, values.clone()),
+                GradientImage::without_gradients(w, h, values),
+            ];
+            let edges = |n: usize| {
+                let n = n as f32;
+                [
+                    f32::NEG_INFINITY,
+                    -1.5,
+                    -0.0,
+                    0.0,
+                    0.5,
+                    1.0,
+                    1.5,
+                    n - 3.0,
+                    n - 2.5,
+                    n - 2.0,
+                    n - 1.5,
+                    n - 1.0,
+                    n + 3.0,
+                    1e10,
+                    f32::INFINITY,
+                    f32::NAN,
+                ]
             };
-            assert_eq!(bits(joint), bits(expected), "at ({x}, {y})");
+            let mut points = Vec::new();
+            for x in edges(w) {
+                points.extend(edges(h).map(|y| (x, y)));
+            }
+            for k in 0..=5 * w {
+                for l in 0..=5 * h {
+                    points.push((k as f32 * 0.2 - 0.1, l as f32 * 0.2 + 0.05));
+                }
+            }
+            for image in &images {
+                for &(x, y) in &points {
+                    let joint = image.sample_with_cubic_value(x, y);
+                    let bits = |s: Sample| [s.value, s.gx, s.gy].map(f32::to_bits);
+                    let expected = Sample {
+                        value: image.value_cubic(x, y),
+                        ..image.sample(x, y)
+                    };
+                    assert_eq!(bits(joint), bits(expected), "{w}x{h} at ({x}, {y})");
+                }
+            }
         }
     }
 

@@ -285,13 +285,16 @@ impl ProjectedJacobians {
 }
 
 /// Adds a parameter step to a state: pose (6) then the channels (clamped).
-pub fn apply_step(state: &mut FaceState, basis: &VertexBasis, step: &[f64]) {
+/// Each channel's entry of `step` becomes the change it got: a channel clamped at its
+/// bound moves less than asked.
+pub fn apply_step(state: &mut FaceState, basis: &VertexBasis, step: &mut [f64]) {
     state.pose.rotation += DVec3::new(step[0], step[1], step[2]);
     state.pose.translation += DVec3::new(step[3], step[4], step[5]);
     for (k, channel) in basis.channels.iter().enumerate() {
-        if let Some(&d) = step.get(6 + k) {
+        if let Some(d) = step.get_mut(6 + k) {
             let v = channel.value(state);
-            channel.set(state, v + d);
+            channel.set(state, v + *d);
+            *d = channel.value(state) - v;
         }
     }
 }
@@ -300,6 +303,36 @@ pub fn apply_step(state: &mut FaceState, basis: &VertexBasis, step: &[f64]) {
 mod tests {
     use super::*;
     use candide::{Auv, Pose};
+
+    /// A step reports what each channel got: nothing past a bound, the rest as asked.
+    #[test]
+    fn a_step_reports_the_change_each_channel_got() {
+        let model = Model::candide3();
+        let pose = Pose {
+            rotation: DVec3::ZERO,
+            translation: DVec3::ZERO,
+            scale: 45.0,
+        };
+        let mut state = FaceState::neutral(&model, pose);
+        let basis = VertexBasis::new(&model, &state.shape, &Auv::TRACKED).unwrap();
+        let channels = basis.channels.len();
+        let (low, high) = basis.channels[0].bounds;
+        basis.channels[0].set(&mut state, high);
+        basis.channels[1].set(&mut state, 0.0);
+        let mut step = vec![0.0; 6 + channels];
+        step[0] = 0.01;
+        step[6] = 0.5;
+        step[7] = 0.25;
+        apply_step(&mut state, &basis, &mut step);
+        assert_eq!(step[0], 0.01);
+        assert_eq!(step[6], 0.0, "pushed past its bound");
+        assert_eq!(step[7], 0.25);
+        let mut back = vec![0.0; 6 + channels];
+        back[6] = -2.0 * (high - low);
+        apply_step(&mut state, &basis, &mut back);
+        assert_eq!(back[6], low - high, "only as far as the other bound");
+        assert_eq!(basis.channels[0].value(&state), low);
+    }
 
     /// Every unit that moves a vertex (by finite differences of the projection) is in
     /// its pattern, and the Jacobian's column agrees, with the paired eyelid channel on
