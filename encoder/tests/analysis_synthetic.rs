@@ -238,3 +238,35 @@ fn the_last_finest_iteration_is_never_sparse() {
     // The sparse steps do change the analysis (so the comparison above means something).
     assert!(analyse(0) != all_but_last, "sparse steps had no effect");
 }
+
+/// A sparse finest step that moves the face by less than `sparse_stop_motion` hands over
+/// to the last, full step at once: with every sparse step stopping, four finest
+/// iterations are one sparse and one full step, frame for frame.
+#[test]
+fn a_sparse_step_that_barely_moves_hands_over_to_the_full_one() {
+    let model = Model::candide3();
+    let seq = sequence(&model);
+    let analyse = |iterations_fine: usize, sparse_stop_motion: f64| -> Vec<String> {
+        let options = DenseOptions {
+            iterations_fine,
+            sparse_iterations_fine: 3,
+            sparse_stop_motion,
+            // Every pixel of the finest level (the sparse steps apply only there).
+            max_samples: 100_000,
+            ..DenseOptions::default()
+        };
+        let mut est = DenseEstimator::new(setup(&model, &seq, &Auv::TRACKED), options).unwrap();
+        seq.frames
+            .iter()
+            .take(20)
+            .map(|f| format!("{:?}", est.analyse(f).unwrap()))
+            .collect()
+    };
+    let always_stopping = analyse(4, f64::INFINITY);
+    assert!(
+        always_stopping == analyse(2, 0.0),
+        "a stopping sparse step is followed by the last step alone"
+    );
+    // Never stopping runs all three sparse steps: another analysis.
+    assert!(analyse(4, 0.0) != always_stopping, "the stop had no effect");
+}

@@ -67,6 +67,9 @@ pub struct DenseOptions {
     /// A coarse level stops once a step moves the face by less than this RMS (pixels of
     /// the finest level).
     pub coarse_stop_motion: f64,
+    /// A sparse finest step that moves the face by less than this RMS (pixels) hands
+    /// over to the last, full step at once.
+    pub sparse_stop_motion: f64,
     /// Huber threshold in robust standard deviations.
     pub huber_k: f32,
     /// Prior weight pulling AUs towards 0 (per unit² and sample). Weak: the eyelids
@@ -129,6 +132,11 @@ impl Default for DenseOptions {
             max_samples: 3000,
             max_coarse_samples: 600,
             coarse_stop_motion: 0.2,
+            // As a coarse level's stop: 0.91 of deadline_qcif's encode instructions
+            // (the third sparse step skipped on 71 % of its frames); the QCIF sequences'
+            // face PSNR without patches within 0.03 dB at 600-2000 bit/s, at 300 −0.26
+            // to +0.03; over five texture shares −0.17 to +0.29. 0.1 saved 2 %.
+            sparse_stop_motion: 0.2,
             huber_k: 1.345,
             unit_prior: 0.05,
             loss_residual: 30.0,
@@ -934,7 +942,8 @@ impl MotionEstimator for DenseEstimator {
             // last iteration, and one with too few rows hands over to the full ones.
             let mut sparse_allowed =
                 level == 0 && level < self.options.synthesis_levels && self.levels[0].stride == 1;
-            for iteration in 0..iterations {
+            let mut iteration = 0;
+            while iteration < iterations {
                 self.sparse_step = sparse_allowed
                     && iteration < self.options.sparse_iterations_fine
                     && iteration + 1 < iterations;
@@ -944,10 +953,18 @@ impl MotionEstimator for DenseEstimator {
                         if motion < stop {
                             break;
                         }
+                        // A sparse step that barely moved the face: its successors
+                        // would move it as little, and the last, full step does the rest.
+                        if self.sparse_step && motion < self.options.sparse_stop_motion {
+                            sparse_allowed = false;
+                            iteration = iterations - 1;
+                            continue;
+                        }
                     }
                     None if self.sparse_step => sparse_allowed = false,
                     None => break,
                 }
+                iteration += 1;
             }
             self.sparse_step = false;
         }
