@@ -784,6 +784,13 @@ fn call_figures_on_shared_sequences() {
         clean.face_psnr, clean.decode["frames"]
     );
     assert_eq!(clean.decode["frames"], frames);
+    // A live sender that falls behind real time skips frames (as a camera's would): then
+    // the streams differ, and the cause is the machine's load, not the call.
+    assert_eq!(
+        clean.encode["missing_frames"].as_u64(),
+        Some(0),
+        "the sender fell behind real time and skipped frames (a loaded machine?)"
+    );
     assert!(
         std::fs::read(dir.join("clean.y4m")).unwrap() == std::fs::read(&file_video).unwrap(),
         "the loss-free call decodes to the file path's video"
