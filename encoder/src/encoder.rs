@@ -574,9 +574,15 @@ impl Encoder {
     fn refit(&mut self, frame: &Frame, slot: u64) -> Result<Option<FaceState>, EncoderError> {
         let reset = self.machine.take_reset();
         let camera = self.stream.as_ref().map(|s| s.header().camera);
+        let last_good = self.stream.as_ref().map(Stream::last_good_state);
         let calibrator = self.calibrator()?;
         if reset {
-            calibrator.reset();
+            // From where the face was last tracked: a face leaving the frame is found
+            // there, where a search of the whole frame finds none (foreman_cif 183-186).
+            match (&last_good, &camera) {
+                (Some(state), Some(camera)) => calibrator.follow(state, camera),
+                _ => calibrator.reset(),
+            }
         }
         let mut result = calibrator.calibrate(frame)?;
         if let (Some(c), Some(camera)) = (&result, camera) {

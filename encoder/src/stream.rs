@@ -163,6 +163,12 @@ pub fn build_header(
 /// long (seconds).
 const MOUTH_SETTLE_SECONDS: f64 = 2.0;
 
+/// After a loss of the face, no texture patch for this long (seconds): a patch becomes
+/// the picture every later frame is drawn from, and one made on a fit that has not
+/// settled paints its misfit into all of them (foreman_cif's patch at frame 176, four
+/// frames after a loss, drew dark eye holes and a red mouth on frames 177-186).
+const PATCH_SETTLE_SECONDS: f64 = 1.0;
+
 /// Most a head turns between two frames (radians; 17°, 500°/s at 30 fps): a fit that
 /// jumps further has lost the face.
 const MAX_TURN_PER_FRAME: f64 = 0.3;
@@ -705,7 +711,12 @@ impl Stream {
 
     /// Within [`MOUTH_SETTLE_SECONDS`] of the last loss of the face.
     fn mouth_settling(&self) -> bool {
-        let settle = (MOUTH_SETTLE_SECONDS * self.header.fps_f64()).round() as u64;
+        self.settling(MOUTH_SETTLE_SECONDS)
+    }
+
+    /// Within `seconds` of the last loss of the face.
+    fn settling(&self, seconds: f64) -> bool {
+        let settle = (seconds * self.header.fps_f64()).round() as u64;
         self.last_lost_slot
             .is_some_and(|lost| self.frames < lost + settle)
     }
@@ -865,6 +876,12 @@ impl Stream {
         s
     }
 
+    /// The state of the last frame whose face was tracked (what the decoder holds while
+    /// the face is lost).
+    pub(crate) fn last_good_state(&self) -> FaceState {
+        self.state_of(&self.last_good)
+    }
+
     /// The tracker's state of a parameter vector (the stream's shape and scale).
     fn state_of(&self, x: &[f32]) -> FaceState {
         state_from_parameters(
@@ -918,7 +935,11 @@ impl Stream {
             self.estimator.reset(coded.clone());
             let x = parameter_vector(&self.model, &coded, &self.config.units);
             self.last_good.clone_from(&x);
-            self.previous_good = true;
+            // The first analysis from the fit is not held to it as to a tracked frame:
+            // the mesh's fit of a turned head draws it up to 1.4 times larger than the
+            // reference texture matches, and rejecting the analysis for that "jump"
+            // showed the fit at 13 dB where the analysis gives 19 (foreman_cif 149-151).
+            self.previous_good = false;
             self.recalibrations += 1;
             return Ok(());
         }
@@ -1050,7 +1071,10 @@ impl Stream {
         // A switch just sent came out of the same budget.
         let room = self.patch_meter.limit - self.patch_meter.sum_at(self.frames) as f64;
         let bytes = bytes.min((room.min(self.patch_tokens) / 8.0).floor().max(0.0) as usize);
-        if self.frames < self.patch_retry_at || bytes < t.min_patch_bytes {
+        if self.frames < self.patch_retry_at
+            || bytes < t.min_patch_bytes
+            || self.settling(PATCH_SETTLE_SECONDS)
+        {
             return Ok(None);
         }
         // Worth a patch: the decoder's picture of this frame (drawn here as it will be

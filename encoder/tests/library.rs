@@ -31,6 +31,39 @@ impl Calibrator for Scripted {
     }
 }
 
+/// What the encoder asked of a calibrator, in order.
+#[derive(Debug, Clone, PartialEq)]
+enum Call {
+    Calibrate,
+    Reset,
+    /// The pose of the state to follow (3 rotations, 3 translations).
+    Follow([f64; 6]),
+}
+
+/// [`Scripted`], keeping the calls it gets.
+struct Recording(Scripted, std::sync::Arc<std::sync::Mutex<Vec<Call>>>);
+
+impl Calibrator for Recording {
+    fn calibrate(
+        &mut self,
+        frame: &Frame,
+    ) -> Result<Option<Calibration>, facecodec_encoder::EncoderError> {
+        self.1.lock().unwrap().push(Call::Calibrate);
+        self.0.calibrate(frame)
+    }
+
+    fn reset(&mut self) {
+        self.1.lock().unwrap().push(Call::Reset);
+    }
+
+    fn follow(&mut self, state: &candide::FaceState, _camera: &candide::Camera) {
+        self.1
+            .lock()
+            .unwrap()
+            .push(Call::Follow(state.pose.to_array()));
+    }
+}
+
 struct Run {
     packets: Vec<EncodedPacket>,
     notices: Vec<Notice>,
@@ -157,6 +190,186 @@ fn without_backfill_timed_frames_start_the_stream_at_the_face() {
         .notices
         .iter()
         .any(|n| matches!(n, Notice::FaceFound { .. } | Notice::MissingFrames { .. })));
+}
+
+/// After a loss the search for the face starts where it was last tracked (a face
+/// leaving the frame is found from there, not by searching the whole frame): the
+/// calibrator is told to follow the held state before it is asked again.
+#[test]
+fn the_search_after_a_loss_follows_the_face_from_where_it_was_held() {
+    let (format, frames, cal) = clip();
+    let mut config = EncoderConfig::new(format);
+    config.frame_reports = true;
+    let calls = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let calibrator = Recording(Scripted(cal), calls.clone());
+    let mut encoder =
+        Encoder::with_calibrator(Model::candide3(), config, Box::new(calibrator)).unwrap();
+    let mut run = new_run();
+    let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
+    let mut input: Vec<Frame> = frames[..10].to_vec();
+    input.extend(std::iter::repeat_n(flat, 6));
+    input.extend(frames.iter().cloned());
+    let mut reports = Vec::new();
+    for f in &input {
+        encoder.send_frame(f.clone()).unwrap();
+        while let Some(o) = encoder.receive() {
+            match o {
+                EncoderOutput::Report(r) => reports.push(*r),
+                EncoderOutput::Notice(n) => run.notices.push(n),
+                EncoderOutput::Packet(p) => run.packets.push(p),
+            }
+        }
+    }
+    encoder.flush().unwrap();
+    let calls = calls.lock().unwrap().clone();
+    let lost = reports
+        .iter()
+        .find(|r| r.analysis.event.is_some())
+        .expect("the flat frames lose the face");
+    // The frame calibration of slot 0, then the loss's first search, told where to look.
+    assert_eq!(calls.first(), Some(&Call::Calibrate), "{calls:?}");
+    let follows: Vec<[f64; 6]> = calls
+        .iter()
+        .filter_map(|c| match c {
+            Call::Follow(pose) => Some(*pose),
+            _ => None,
+        })
+        .collect();
+    assert!(!calls.contains(&Call::Reset), "{calls:?}");
+    assert_eq!(follows.len(), 1, "one loss, one follow: {calls:?}");
+    let at = calls.iter().position(|c| matches!(c, Call::Follow(_)));
+    assert_eq!(
+        at.and_then(|k| calls.get(k + 1)),
+        Some(&Call::Calibrate),
+        "{calls:?}"
+    );
+    // Where the decoder holds the face: the lost frame's parameters (the last good ones).
+    for (k, (&followed, &held)) in follows[0].iter().zip(&lost.parameters).enumerate() {
+        assert!(
+            (followed - held as f64).abs() < 1e-4,
+            "pose {k}: followed {followed}, held {held}"
+        );
+    }
+}
+
+/// No texture patch goes out within a second of a lost frame: a patch becomes the
+/// picture later frames are drawn from, and a fit that has not settled would paint its
+/// misfit into all of them. (In this clip, without the rule, one goes 28 frames after
+/// the loss.)
+#[test]
+fn no_patch_is_made_while_the_track_settles_after_a_loss() {
+    let (format, frames, cal) = clip();
+    let mut config = EncoderConfig::new(format);
+    config.frame_reports = true;
+    let mut encoder =
+        Encoder::with_calibrator(Model::candide3(), config, Box::new(Scripted(cal))).unwrap();
+    let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
+    // A still face for 3 s (the patch budget fills), 6 flat frames, then the clip's
+    // moving face three times over, forwards and back.
+    let mut input: Vec<Frame> = std::iter::repeat_n(frames[0].clone(), 90).collect();
+    input.extend(std::iter::repeat_n(flat, 6));
+    for _ in 0..3 {
+        input.extend(frames.iter().cloned());
+        input.extend(frames.iter().rev().cloned());
+    }
+    let (mut patches, mut lost) = (Vec::new(), Vec::new());
+    for f in &input {
+        encoder.send_frame(f.clone()).unwrap();
+        while let Some(o) = encoder.receive() {
+            match o {
+                EncoderOutput::Packet(p) => {
+                    if let facecodec_protocol::Packet::ReferenceTexture(t) = &p.packet {
+                        if t.codec == facecodec_protocol::texture_codec::RESIDUAL_PATCH {
+                            patches.push(t.frame_index);
+                        }
+                    }
+                }
+                EncoderOutput::Report(r) if r.analysis.event.is_some() => lost.push(r.frame),
+                _ => {}
+            }
+        }
+    }
+    encoder.flush().unwrap();
+    // One second of the clip's 29.97 fps.
+    let settle = 30;
+    assert!(!lost.is_empty(), "the flat frames lose the face");
+    assert!(
+        patches.iter().any(|&p| p > lost[lost.len() - 1] + settle),
+        "patches again once settled: {patches:?}, lost {lost:?}"
+    );
+    for &p in &patches {
+        assert!(
+            !lost.iter().any(|&l| l < p && p < l + settle),
+            "a patch at {p}, lost at {lost:?}"
+        );
+    }
+}
+
+/// A calibrator whose first fit is the committed one and whose later fits draw the face
+/// 1.4 times larger (as the mesh's fit of a turned head can).
+struct Enlarging(Calibration, usize);
+
+impl Calibrator for Enlarging {
+    fn calibrate(
+        &mut self,
+        frame: &Frame,
+    ) -> Result<Option<Calibration>, facecodec_encoder::EncoderError> {
+        if frame.y.data.iter().all(|&v| v == frame.y.data[0]) {
+            return Ok(None);
+        }
+        self.1 += 1;
+        let mut fit = self.0.clone();
+        if self.1 > 1 {
+            fit.state.pose.scale *= 1.4;
+        }
+        Ok(Some(fit))
+    }
+}
+
+/// The first analysis after a recalibration is not held to the fit as to a tracked
+/// frame: where the fit's size is off, the analysis corrects it at once, and that is
+/// no loss of the face.
+#[test]
+fn the_analysis_may_correct_a_recalibrated_fit_at_once() {
+    let (format, frames, cal) = clip();
+    let mut config = EncoderConfig::new(format);
+    config.frame_reports = true;
+    let mut encoder =
+        Encoder::with_calibrator(Model::candide3(), config, Box::new(Enlarging(cal, 0))).unwrap();
+    let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
+    let mut input: Vec<Frame> = frames[..10].to_vec();
+    input.extend(std::iter::repeat_n(flat, 6));
+    input.extend(frames.iter().cloned());
+    let mut run = new_run();
+    let mut sizes = Vec::new();
+    for f in &input {
+        encoder.send_frame(f.clone()).unwrap();
+        while let Some(o) = encoder.receive() {
+            match o {
+                EncoderOutput::Report(r) => sizes.push((r.frame, r.analysis.event.is_some())),
+                EncoderOutput::Notice(n) => run.notices.push(n),
+                EncoderOutput::Packet(p) => run.packets.push(p),
+            }
+        }
+    }
+    encoder.flush().unwrap();
+    let recalibrated = run
+        .notices
+        .iter()
+        .find_map(|n| match n {
+            Notice::Recalibrated { frame, .. } => Some(*frame),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("a recalibration: {:?}", run.notices));
+    let lost_after: Vec<&Notice> = run
+        .notices
+        .iter()
+        .filter(|n| matches!(n, Notice::TrackingLost { frame, .. } if *frame >= recalibrated))
+        .collect();
+    assert!(
+        lost_after.is_empty(),
+        "recalibrated at {recalibrated}: {lost_after:?}"
+    );
 }
 
 /// A re-fit asked for within a second of the last calibration waits for the gap and

@@ -46,19 +46,37 @@ impl Roi {
     /// to 263, the landmarks' bounding box in that rotated frame, side = 1.5 x its longer
     /// edge. None if the landmarks are not a usable mesh.
     pub fn from_landmarks(landmarks: &[DVec3], format: &VideoFormat) -> Option<Roi> {
-        let format = Display::of(format);
         if landmarks.len() != LANDMARK_COUNT {
             return None;
         }
-        let d = |i: usize| format.to_display(landmarks[i].truncate());
-        let rotation = angle(d(LEFT_EYE_OUTER) - d(RIGHT_EYE_OUTER));
+        let points: Vec<DVec2> = landmarks.iter().map(|p| p.truncate()).collect();
+        Roi::around(
+            &points,
+            points[RIGHT_EYE_OUTER],
+            points[LEFT_EYE_OUTER],
+            format,
+        )
+    }
+
+    /// The ROI of a face given as points in frame pixels (a mesh's landmarks, or another
+    /// face model's vertices) and its outer eye corners, the subject's right one first:
+    /// level eyes, the points' bounding box in that rotated frame, side = 1.5 x its longer
+    /// edge. None without a usable box.
+    pub fn around(
+        points: &[DVec2],
+        right_eye: DVec2,
+        left_eye: DVec2,
+        format: &VideoFormat,
+    ) -> Option<Roi> {
+        let format = Display::of(format);
+        let rotation = angle(format.to_display(left_eye) - format.to_display(right_eye));
         let (c, s) = (rotation.cos(), rotation.sin());
         // Rotate into the face's frame: R(−θ)·p.
         let into = |p: DVec2| DVec2::new(c * p.x + s * p.y, -s * p.x + c * p.y);
         let mut lo = DVec2::splat(f64::INFINITY);
         let mut hi = DVec2::splat(f64::NEG_INFINITY);
-        for i in 0..LANDMARK_COUNT {
-            let p = into(d(i));
+        for &p in points {
+            let p = into(format.to_display(p));
             lo = lo.min(p);
             hi = hi.max(p);
         }
@@ -66,11 +84,13 @@ impl Roi {
         let mid = (lo + hi) / 2.0;
         let centre = DVec2::new(c * mid.x - s * mid.y, s * mid.x + c * mid.y);
         let side = extent.x.max(extent.y) * ROI_SCALE;
-        (side.is_finite() && side > 1.0 && centre.is_finite()).then_some(Roi {
-            centre,
-            side,
-            rotation,
-        })
+        (side.is_finite() && side > 1.0 && centre.is_finite() && rotation.is_finite()).then_some(
+            Roi {
+                centre,
+                side,
+                rotation,
+            },
+        )
     }
 
     /// Display position of the normalised ROI coordinate (a, b) ∈ [0, 1]².

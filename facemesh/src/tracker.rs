@@ -43,7 +43,15 @@ pub struct FaceTracker {
     mesh: FaceMesh,
     pub options: TrackerOptions,
     roi: Option<Roi>,
+    /// The ROI was given ([`Self::follow`]), not found on the previous frame.
+    given: bool,
 }
+
+/// At most this many mesh runs settle a given ROI onto the face.
+const MAX_FOLLOW_RUNS: usize = 5;
+
+/// A given ROI has settled once the landmarks' ROI moves less than this part of its side.
+const FOLLOW_SETTLED: f64 = 0.05;
 
 impl FaceTracker {
     /// Loads both networks (once; tract's optimisation of each takes tens of ms).
@@ -82,6 +90,7 @@ impl FaceTracker {
             mesh: mesh?,
             options,
             roi: None,
+            given: false,
         })
     }
 
@@ -96,6 +105,18 @@ impl FaceTracker {
     /// Forgets the tracking ROI, so that the next frame runs the detector.
     pub fn reset(&mut self) {
         self.roi = None;
+        self.given = false;
+    }
+
+    /// Looks for the face in `roi` at the next frame (where another tracker last saw
+    /// it), as from the previous frame's landmarks, and runs the mesh again from its
+    /// own landmarks until their ROI stops moving: the network pulls an ROI that is off
+    /// the face only part of the way towards it (measured on the carphone clip shifted
+    /// by 30 pels, 60 % of the face's width: 15, 27, then 30 pels), with a face flag of
+    /// 1 all the same. The detector runs only if the mesh finds no face there.
+    pub fn follow(&mut self, roi: Roi) {
+        self.roi = Some(roi);
+        self.given = true;
     }
 
     /// Whether the next call will follow landmarks (true) or detect (false).
@@ -107,12 +128,16 @@ impl FaceTracker {
     pub fn track(&mut self, frame: &Frame) -> Result<Option<TrackedFace>> {
         let format = self.options.format;
         if let Some(roi) = self.roi {
-            let result = self.mesh.run(frame, &format, &roi)?;
+            let mut result = self.mesh.run(frame, &format, &roi)?;
             if result.face_flag >= self.options.min_face_flag {
+                if std::mem::take(&mut self.given) {
+                    result = self.settle(frame, result)?;
+                }
                 return Ok(Some(self.accept(result, None)));
             }
             // Lost while tracking: the face may have moved out of the ROI; detect afresh.
             self.roi = None;
+            self.given = false;
         }
         let detections = self.detector.detect(frame, &format)?;
         let Some(best) = detections.first().copied() else {
@@ -124,6 +149,26 @@ impl FaceTracker {
             return Ok(None);
         }
         Ok(Some(self.accept(result, Some(best))))
+    }
+
+    /// The mesh run again from its own landmarks until their ROI stops moving (see
+    /// [`Self::follow`]); the last result that still saw a face.
+    fn settle(&self, frame: &Frame, mut result: MeshResult) -> Result<MeshResult> {
+        let format = self.options.format;
+        for _ in 1..MAX_FOLLOW_RUNS {
+            let Some(next) = Roi::from_landmarks(&result.landmarks, &format) else {
+                break;
+            };
+            if (next.centre - result.roi.centre).length() < FOLLOW_SETTLED * result.roi.side {
+                break;
+            }
+            let again = self.mesh.run(frame, &format, &next)?;
+            if again.face_flag < self.options.min_face_flag {
+                break;
+            }
+            result = again;
+        }
+        Ok(result)
     }
 
     fn accept(&mut self, result: MeshResult, detection: Option<Detection>) -> TrackedFace {

@@ -22,9 +22,10 @@ pub use machine::{CalibrationEvent, CalibrationMachine, LostReason, Phase, Reini
 pub use mapping::{Correspondence, Region, MAPPING};
 
 use candide::{Camera, FaceState, Frame, ImagePoint, Model, Pose, ShapedFace};
-use facecodec_facemesh::{FaceTracker, TrackerOptions};
+use facecodec_facemesh::topology::{LEFT_EYE_OUTER, RIGHT_EYE_OUTER};
+use facecodec_facemesh::{FaceTracker, Roi, TrackerOptions};
 use facecodec_video::VideoFormat;
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -128,6 +129,15 @@ pub trait Calibrator {
 
     /// Forget any tracking state, so that the next call searches the whole frame.
     fn reset(&mut self) {}
+
+    /// Look for the face first where `state` (seen through `camera`) puts it, as a
+    /// tracker follows a face from the previous frame: after a loss, a face leaving the
+    /// frame is no detection any more, but the mesh still finds it from there. Without
+    /// such tracking, [`Self::reset`].
+    fn follow(&mut self, state: &FaceState, camera: &Camera) {
+        let _ = (state, camera);
+        self.reset();
+    }
 }
 
 /// Options of [`MeshCalibrator`].
@@ -275,5 +285,38 @@ impl Calibrator for MeshCalibrator {
 
     fn reset(&mut self) {
         self.tracker.reset();
+    }
+
+    fn follow(&mut self, state: &FaceState, camera: &Camera) {
+        match self.face_roi(state, camera) {
+            Some(roi) => self.tracker.follow(roi),
+            None => self.tracker.reset(),
+        }
+    }
+}
+
+impl MeshCalibrator {
+    /// The face-mesh ROI of a state: its projected vertices, levelled on the Candide
+    /// vertices that the mapping pairs with the mesh's outer eye corners.
+    fn face_roi(&self, state: &FaceState, camera: &Camera) -> Option<Roi> {
+        let corner = |landmark: usize| {
+            MAPPING
+                .iter()
+                .find(|c| c.landmarks == [landmark as u16])
+                .map(|c| c.vertex as usize)
+        };
+        let (right, left) = (corner(RIGHT_EYE_OUTER)?, corner(LEFT_EYE_OUTER)?);
+        let face = ShapedFace::new(&self.model, &state.shape).ok()?;
+        let mut projected = Vec::new();
+        face.project(camera, &state.pose, &state.animation, &mut projected)
+            .ok()?;
+        let points: Vec<DVec2> = projected
+            .iter()
+            .zip(&self.model.used_vertices)
+            .filter(|(_, &used)| used)
+            .map(|(p, _)| p.position)
+            .collect();
+        let at = |v: usize| projected.get(v).map(|p| p.position);
+        Roi::around(&points, at(right)?, at(left)?, &self.options.format)
     }
 }
