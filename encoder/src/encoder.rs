@@ -659,5 +659,9 @@ fn describe_event(e: &crate::analysis::TrackingEvent) -> String {
         crate::analysis::TrackingEvent::Implausible { what } => {
             format!("the fit is no plausible face: {what}")
         }
+        crate::analysis::TrackingEvent::NoContrast { gain } => format!(
+            "the frame has {:.0} % of the face's contrast or less (a covered camera?)",
+            gain * 100.0
+        ),
     }
 }

@@ -334,6 +334,8 @@ fn the_analysis_may_correct_a_recalibrated_fit_at_once() {
     let (format, frames, cal) = clip();
     let mut config = EncoderConfig::new(format);
     config.frame_reports = true;
+    // A search at every frame: the re-fit comes as soon as the face is back.
+    config.reinit.min_gap_frames = 1;
     let mut encoder =
         Encoder::with_calibrator(Model::candide3(), config, Box::new(Enlarging(cal, 0))).unwrap();
     let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
@@ -489,9 +491,9 @@ fn a_lost_face_is_held_and_signalled() {
             _ => None,
         })
         .expect("the flat frames lose the face");
-    // Analysis flags the loss at a flat frame or, at the latest, when the face comes
-    // back somewhere the held state does not explain.
-    assert!((10..=16).contains(&lost_at), "lost at {lost_at}");
+    // At the first flat frame: its face has no contrast for the lighting gain to explain
+    // (fitted with the gain at its bound, its residual was under the limit).
+    assert_eq!(lost_at, 10, "{:?}", run.notices);
     assert_eq!(signals.first(), Some(&(lost_at, true)), "{signals:?}");
     assert!(
         signals.iter().any(|&(f, lost)| !lost && f > lost_at),

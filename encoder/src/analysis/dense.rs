@@ -34,12 +34,18 @@ use super::image::{GradientImage, Pyramid};
 use super::jacobian::{apply_step, ProjectedJacobians, VertexBasis};
 use super::normal::{MeshNormalEquations, NormalEquations};
 use super::{
-    check_frame_size, conclude_frame, AnalysisSetup, FrameAnalysis, MotionEstimator,
+    check_frame_size, conclude_frame, AnalysisSetup, FrameAnalysis, MotionEstimator, TrackingEvent,
     DEFAULT_MIN_VISIBLE,
 };
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
+
+/// The lighting gain's bounds: a frame whose face needs a gain at the lower one has
+/// lost the face (a flat frame was fitted there with a residual of half the texture's
+/// contrast, under the residual's limit, and was patched into the reference).
+const MIN_GAIN: f64 = 0.5;
+const MAX_GAIN: f64 = 2.0;
 
 /// How much sparser the sparse first finest steps sample
 /// ([`DenseOptions::sparse_iterations_fine`]).
@@ -435,7 +441,7 @@ impl DenseEstimator {
         // its jaw pushed against 1 counted as motion).
         apply_step(&mut self.state, &self.basis, &mut delta[..n]);
         if self.options.photometric {
-            self.gain = (self.gain + delta[n]).clamp(0.5, 2.0);
+            self.gain = (self.gain + delta[n]).clamp(MIN_GAIN, MAX_GAIN);
             self.offset = (self.offset + delta[n + 1]).clamp(-80.0, 80.0);
         }
         let new_sigma = robust_sigma(&mut self.residuals);
@@ -970,7 +976,7 @@ impl MotionEstimator for DenseEstimator {
         }
         let index = self.frame_index;
         self.frame_index += 1;
-        Ok(conclude_frame(
+        let mut analysis = conclude_frame(
             &self.setup,
             &self.basis,
             &mut self.projection,
@@ -979,7 +985,11 @@ impl MotionEstimator for DenseEstimator {
             sigma as f64,
             self.options.loss_residual,
             self.options.min_visible,
-        ))
+        );
+        if analysis.event.is_none() && self.options.photometric && self.gain <= MIN_GAIN {
+            analysis.event = Some(TrackingEvent::NoContrast { gain: self.gain });
+        }
+        Ok(analysis)
     }
 
     fn reset(&mut self, state: FaceState) {

@@ -54,6 +54,9 @@ pub enum TrackingEvent {
     /// The fit is not a plausible face (SPEC §5.5's bounds), or it jumped further in one
     /// frame than a head moves: `what` says which.
     Implausible { what: String },
+    /// The frame shows the face with less contrast than the lighting gain may explain
+    /// (`gain`, at its lower bound): a covered camera, a blank frame, the lights out.
+    NoContrast { gain: f64 },
 }
 
 /// The result of analysing one frame.
