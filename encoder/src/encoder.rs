@@ -574,11 +574,15 @@ impl Encoder {
     fn refit(&mut self, frame: &Frame, slot: u64) -> Result<Option<FaceState>, EncoderError> {
         let reset = self.machine.take_reset();
         let camera = self.stream.as_ref().map(|s| s.header().camera);
-        let last_good = self.stream.as_ref().map(Stream::last_good_state);
+        let last_good = match reset {
+            true => self.stream.as_ref().map(Stream::last_good_state),
+            false => None,
+        };
         let calibrator = self.calibrator()?;
         if reset {
-            // From where the face was last tracked: a face leaving the frame is found
-            // there, where a search of the whole frame finds none (foreman_cif 183-186).
+            // From where the face was last tracked (after a loss, or the tracked face
+            // itself for a requested re-fit): a face leaving the frame is found there,
+            // where a search of the whole frame finds none (foreman_cif 183-186).
             match (&last_good, &camera) {
                 (Some(state), Some(camera)) => calibrator.follow(state, camera),
                 _ => calibrator.reset(),
@@ -659,9 +663,9 @@ fn describe_event(e: &crate::analysis::TrackingEvent) -> String {
         crate::analysis::TrackingEvent::Implausible { what } => {
             format!("the fit is no plausible face: {what}")
         }
-        crate::analysis::TrackingEvent::NoContrast { gain } => format!(
-            "the frame has {:.0} % of the face's contrast or less (a covered camera?)",
-            gain * 100.0
+        crate::analysis::TrackingEvent::NoContrast { contrast } => format!(
+            "the frame shows {:.0} % of the face's contrast (a covered camera?)",
+            contrast * 100.0
         ),
     }
 }

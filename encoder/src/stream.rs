@@ -935,7 +935,8 @@ impl Stream {
             self.estimator.reset(coded.clone());
             let x = parameter_vector(&self.model, &coded, &self.config.units);
             self.last_good.clone_from(&x);
-            // The first analysis from the fit is not held to it as to a tracked frame:
+            // The first analysis from the fit (after a loss or a requested re-fit) is not
+            // held to it as to a tracked frame:
             // the mesh's fit of a turned head draws it up to 1.4 times larger than the
             // reference texture matches, and rejecting the analysis for that "jump"
             // showed the fit at 13 dB where the analysis gives 19 (foreman_cif 149-151).
@@ -1071,6 +1072,8 @@ impl Stream {
         // A switch just sent came out of the same budget.
         let room = self.patch_meter.limit - self.patch_meter.sum_at(self.frames) as f64;
         let bytes = bytes.min((room.min(self.patch_tokens) / 8.0).floor().max(0.0) as usize);
+        // While the track settles after a loss, no new picture: switching between the
+        // references kept (both made before the loss) is still allowed above.
         if self.frames < self.patch_retry_at
             || bytes < t.min_patch_bytes
             || self.settling(PATCH_SETTLE_SECONDS)
@@ -1213,17 +1216,9 @@ impl Stream {
         state: &FaceState,
     ) -> Result<Option<(usize, usize, usize, usize)>, EncoderError> {
         let face = candide::ShapedFace::new(&self.model, &state.shape)?;
-        let mut points = Vec::new();
-        face.project(&self.camera, &state.pose, &state.animation, &mut points)?;
-        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for (p, &used) in points.iter().zip(&self.model.used_vertices) {
-            if used {
-                x0 = x0.min(p.position.x);
-                y0 = y0.min(p.position.y);
-                x1 = x1.max(p.position.x);
-                y1 = y1.max(p.position.y);
-            }
-        }
+        let points = face.project_positions(&self.camera, state)?;
+        let (low, high) = crate::analysis::used_bounds(points.iter(), &self.model.used_vertices);
+        let (x0, y0, x1, y1) = (low.x, low.y, high.x, high.y);
         let (w, h) = (
             self.config.format.width as f64,
             self.config.format.height as f64,

@@ -330,3 +330,34 @@ fn machine_waits_on_blank_frames_then_calibrates_loses_and_resumes() {
         Some(CalibrationEvent::Tracking { frame: 7 })
     );
 }
+
+/// The region a calibrator follows a state in (`MeshCalibrator::face_roi`, from the
+/// Candide vertices) is the mesh's own tracking region for the same face: the same
+/// centre, size and tilt within a tenth of the region, a quarter of its side and 3°.
+#[test]
+fn a_followed_state_s_region_is_the_mesh_s_region_of_that_face() {
+    let model = Model::candide3();
+    let (format, frames) =
+        facecodec_video::read_all(facecodec_tests::fixture("carphone_clip_qcif.y4m")).unwrap();
+    let mut c = MeshCalibrator::for_video(model, &format).unwrap();
+    for frame in [&frames[0], &frames[29]] {
+        c.reset();
+        let fit = calibrate(&mut c, frame);
+        let landmarks = &c.last_observation().expect("a face").landmarks;
+        let mesh = facecodec_facemesh::Roi::from_landmarks(landmarks, &format).unwrap();
+        let ours = c.face_roi(&fit.state, &fit.camera).expect("a region");
+        println!("mesh {mesh:?}, Candide {ours:?}");
+        assert!(
+            (ours.centre - mesh.centre).length() < 0.1 * mesh.side,
+            "{ours:?} against {mesh:?}"
+        );
+        assert!(
+            (0.75..1.25).contains(&(ours.side / mesh.side)),
+            "{ours:?} against {mesh:?}"
+        );
+        assert!(
+            (ours.rotation - mesh.rotation).abs() < 3f64.to_radians(),
+            "{ours:?} against {mesh:?}"
+        );
+    }
+}

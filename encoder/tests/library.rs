@@ -252,6 +252,48 @@ fn the_search_after_a_loss_follows_the_face_from_where_it_was_held() {
     }
 }
 
+/// A face whose light fell to 40 % (a lamp switched off) is still a face: only a frame
+/// without the face's contrast (covered, blank) is a loss for want of contrast.
+#[test]
+fn a_dimmed_face_is_tracked_and_a_flat_frame_is_not() {
+    let (format, frames, cal) = clip();
+    let config = EncoderConfig::new(format);
+    let mut encoder =
+        Encoder::with_calibrator(Model::candide3(), config, Box::new(Scripted(cal))).unwrap();
+    let dimmed: Vec<Frame> = frames
+        .iter()
+        .map(|f| {
+            let mut d = f.clone();
+            d.y.data
+                .iter_mut()
+                .for_each(|v| *v = 16 + ((*v as f32 - 16.0) * 0.4).round() as u8);
+            d
+        })
+        .collect();
+    let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
+    let mut input: Vec<Frame> = frames[..10].to_vec();
+    input.extend(dimmed.iter().cloned());
+    input.push(flat);
+    let mut run = new_run();
+    for f in &input {
+        encoder.send_frame(f.clone()).unwrap();
+        drain(&mut encoder, &mut run);
+    }
+    encoder.flush().unwrap();
+    drain(&mut encoder, &mut run);
+    let lost: Vec<&Notice> = run
+        .notices
+        .iter()
+        .filter(|n| matches!(n, Notice::TrackingLost { .. }))
+        .collect();
+    let flat_slot = input.len() as u64 - 1;
+    assert!(
+        matches!(lost.first(), Some(Notice::TrackingLost { frame, reason })
+            if *frame == flat_slot && reason.contains("contrast")),
+        "{lost:?}"
+    );
+}
+
 /// No texture patch goes out within a second of a lost frame: a patch becomes the
 /// picture later frames are drawn from, and a fit that has not settled would paint its
 /// misfit into all of them. (In this clip, without the rule, one goes 28 frames after
@@ -336,6 +378,7 @@ fn the_analysis_may_correct_a_recalibrated_fit_at_once() {
     config.frame_reports = true;
     // A search at every frame: the re-fit comes as soon as the face is back.
     config.reinit.min_gap_frames = 1;
+    let camera = cal.camera;
     let mut encoder =
         Encoder::with_calibrator(Model::candide3(), config, Box::new(Enlarging(cal, 0))).unwrap();
     let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
@@ -343,12 +386,14 @@ fn the_analysis_may_correct_a_recalibrated_fit_at_once() {
     input.extend(std::iter::repeat_n(flat, 6));
     input.extend(frames.iter().cloned());
     let mut run = new_run();
+    // The face's projected size: its scale over its distance from the camera.
+    let size = |s: &candide::FaceState| s.pose.scale / (camera.d - s.pose.translation.z);
     let mut sizes = Vec::new();
     for f in &input {
         encoder.send_frame(f.clone()).unwrap();
         while let Some(o) = encoder.receive() {
             match o {
-                EncoderOutput::Report(r) => sizes.push((r.frame, r.analysis.event.is_some())),
+                EncoderOutput::Report(r) => sizes.push((r.frame, size(&r.analysis.state))),
                 EncoderOutput::Notice(n) => run.notices.push(n),
                 EncoderOutput::Packet(p) => run.packets.push(p),
             }
@@ -371,6 +416,14 @@ fn the_analysis_may_correct_a_recalibrated_fit_at_once() {
     assert!(
         lost_after.is_empty(),
         "recalibrated at {recalibrated}: {lost_after:?}"
+    );
+    // The analysis of the re-fit's frame drew the face at its size before the loss, not
+    // the fit's 1.4 times.
+    let at = |frame: u64| sizes.iter().find(|s| s.0 == frame).map(|s| s.1).unwrap();
+    let ratio = at(recalibrated) / at(9);
+    assert!(
+        (0.9..1.1).contains(&ratio),
+        "size {ratio:.2} of the tracked one"
     );
 }
 

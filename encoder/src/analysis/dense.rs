@@ -34,18 +34,24 @@ use super::image::{GradientImage, Pyramid};
 use super::jacobian::{apply_step, ProjectedJacobians, VertexBasis};
 use super::normal::{MeshNormalEquations, NormalEquations};
 use super::{
-    check_frame_size, conclude_frame, AnalysisSetup, FrameAnalysis, MotionEstimator, TrackingEvent,
-    DEFAULT_MIN_VISIBLE,
+    check_frame_size, conclude_frame, used_bounds, AnalysisSetup, FrameAnalysis, MotionEstimator,
+    TrackingEvent, DEFAULT_MIN_VISIBLE,
 };
 use crate::EncoderError;
 use candide::linalg::solve_spd;
 use candide::{Camera, FaceState, Frame};
 
-/// The lighting gain's bounds: a frame whose face needs a gain at the lower one has
-/// lost the face (a flat frame was fitted there with a residual of half the texture's
-/// contrast, under the residual's limit, and was patched into the reference).
+/// The lighting gain's bounds. A frame whose face needs a gain at the lower one and
+/// whose face box has under [`MIN_CONTRAST_SHARE`] of the reference face's contrast has
+/// lost the face (a flat frame was fitted with the gain there and a residual of half the
+/// texture's contrast, under the residual's limit, and was patched into the reference).
 const MIN_GAIN: f64 = 0.5;
 const MAX_GAIN: f64 = 2.0;
+
+/// The share of the reference face's contrast (luma standard deviation) under which a
+/// frame at the gain's lower bound shows no face: a covered camera or a blank frame has
+/// a few percent (sensor noise), a face in a room whose light halved keeps about half.
+const MIN_CONTRAST_SHARE: f64 = 0.15;
 
 /// How much sparser the sparse first finest steps sample
 /// ([`DenseOptions::sparse_iterations_fine`]).
@@ -683,6 +689,39 @@ impl DenseEstimator {
 }
 
 impl DenseEstimator {
+    /// The luma standard deviation of `frame` over the face's box (its projected
+    /// vertices, as the last [`conclude_frame`] left them), clipped to the frame.
+    fn face_contrast(&self, frame: &Frame) -> f64 {
+        let (low, high) = used_bounds(
+            self.projection.positions.iter(),
+            &self.setup.model.used_vertices,
+        );
+        let plane = &frame.y;
+        let clip = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
+        let (x0, x1) = (
+            clip(low.x.floor(), plane.width),
+            clip(high.x.ceil() + 1.0, plane.width),
+        );
+        let (y0, y1) = (
+            clip(low.y.floor(), plane.height),
+            clip(high.y.ceil() + 1.0, plane.height),
+        );
+        let pixels = plane
+            .data
+            .chunks_exact(plane.width.max(1))
+            .take(y1)
+            .skip(y0)
+            .flat_map(|row| row.get(x0..x1.max(x0)).unwrap_or(&[]))
+            .map(|&v| v as f64);
+        standard_deviation(pixels)
+    }
+
+    /// The luma standard deviation of the reference face's samples on the finest level.
+    fn reference_contrast(&self) -> f64 {
+        let samples = self.levels.first().map_or(&[][..], |lv| &lv.template[..]);
+        standard_deviation(samples.iter().map(|&v| v as f64))
+    }
+
     /// The pixel boxes (x0, y0, x1, y1, inclusive) around the vertices of the units too
     /// fine to be seen at one sample per pixel, into `pixel_boxes`: one box per vertex
     /// with a pixel of margin, overlapping boxes merged, so each eye gets its own box
@@ -897,6 +936,21 @@ fn points_on_grid(
 
 /// Huber's weight: 1 inside the threshold, threshold/|r| outside.
 #[inline]
+/// The standard deviation of some values (0 for none).
+fn standard_deviation(values: impl Iterator<Item = f64>) -> f64 {
+    let (mut n, mut sum, mut squares) = (0usize, 0.0, 0.0);
+    for v in values {
+        n += 1;
+        sum += v;
+        squares += v * v;
+    }
+    if n == 0 {
+        return 0.0;
+    }
+    let mean = sum / n as f64;
+    (squares / n as f64 - mean * mean).max(0.0).sqrt()
+}
+
 fn huber_weight(r: f32, threshold: f32) -> f32 {
     if r.abs() <= threshold {
         1.0
@@ -986,8 +1040,17 @@ impl MotionEstimator for DenseEstimator {
             self.options.loss_residual,
             self.options.min_visible,
         );
-        if analysis.event.is_none() && self.options.photometric && self.gain <= MIN_GAIN {
-            analysis.event = Some(TrackingEvent::NoContrast { gain: self.gain });
+        // Measured only where the gain is at its bound (no frame of the shared sequences).
+        let contrast =
+            match analysis.event.is_none() && self.options.photometric && self.gain <= MIN_GAIN {
+                true => self.face_contrast(frame) / self.reference_contrast().max(1e-9),
+                false => f64::INFINITY,
+            };
+        if contrast < MIN_CONTRAST_SHARE {
+            analysis.event = Some(TrackingEvent::NoContrast { contrast });
+            // The frame says nothing of the lighting: the next one starts afresh.
+            self.gain = 1.0;
+            self.offset = 0.0;
         }
         Ok(analysis)
     }

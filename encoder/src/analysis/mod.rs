@@ -54,9 +54,10 @@ pub enum TrackingEvent {
     /// The fit is not a plausible face (SPEC §5.5's bounds), or it jumped further in one
     /// frame than a head moves: `what` says which.
     Implausible { what: String },
-    /// The frame shows the face with less contrast than the lighting gain may explain
-    /// (`gain`, at its lower bound): a covered camera, a blank frame, the lights out.
-    NoContrast { gain: f64 },
+    /// Where the face was, the frame has a small part (`contrast`) of the reference
+    /// face's contrast, less than the lighting gain may explain: a covered camera, a
+    /// blank frame, the lights out.
+    NoContrast { contrast: f64 },
 }
 
 /// The result of analysing one frame.
@@ -124,6 +125,21 @@ pub fn au_bounds(auv: Auv) -> (f64, f64) {
 }
 
 /// Fraction of the model's used vertices that project inside the frame.
+/// The corners (lowest, highest) of the box around the used vertices' finite positions;
+/// infinite corners for none.
+pub(crate) fn used_bounds<'a>(
+    positions: impl Iterator<Item = &'a glam::DVec2>,
+    used: &[bool],
+) -> (glam::DVec2, glam::DVec2) {
+    let mut low = glam::DVec2::splat(f64::INFINITY);
+    let mut high = glam::DVec2::splat(f64::NEG_INFINITY);
+    for (p, _) in positions.zip(used).filter(|(p, &u)| u && p.is_finite()) {
+        low = low.min(*p);
+        high = high.max(*p);
+    }
+    (low, high)
+}
+
 pub fn visible_fraction(
     points: &[candide::ImagePoint],
     used: &[bool],

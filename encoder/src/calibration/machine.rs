@@ -168,7 +168,8 @@ pub struct CalibrationMachine {
     reference: Option<Calibration>,
     /// The most recent fit (the state tracking restarts from).
     current: Option<Calibration>,
-    /// Set on a loss: the calibrator's tracking state must be dropped before searching.
+    /// Set on a loss: the calibrator's tracking state must be dropped, or moved to where
+    /// the face was last tracked ([`Calibrator::follow`]), before searching.
     reset_pending: bool,
     /// Frame of the last (re)calibration.
     last_calibration: u64,
@@ -234,7 +235,9 @@ impl CalibrationMachine {
         self.current.as_ref()
     }
 
-    /// True once after a loss: the driver must call [`Calibrator::reset`].
+    /// True once after a loss (or a requested re-fit): the driver must call
+    /// [`Calibrator::reset`], or [`Calibrator::follow`] where it knows the face's last
+    /// tracked state ([`Self::step`] does not: it resets).
     pub fn take_reset(&mut self) -> bool {
         std::mem::take(&mut self.reset_pending)
     }

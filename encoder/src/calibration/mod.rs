@@ -296,9 +296,10 @@ impl Calibrator for MeshCalibrator {
 }
 
 impl MeshCalibrator {
-    /// The face-mesh ROI of a state: its projected vertices, levelled on the Candide
-    /// vertices that the mapping pairs with the mesh's outer eye corners.
-    fn face_roi(&self, state: &FaceState, camera: &Camera) -> Option<Roi> {
+    /// The face-mesh ROI of a state (what [`Calibrator::follow`] looks in): its projected
+    /// vertices, levelled on the Candide vertices that the mapping pairs with the mesh's
+    /// outer eye corners. None for a state that does not project.
+    pub fn face_roi(&self, state: &FaceState, camera: &Camera) -> Option<Roi> {
         let corner = |landmark: usize| {
             MAPPING
                 .iter()
@@ -307,16 +308,14 @@ impl MeshCalibrator {
         };
         let (right, left) = (corner(RIGHT_EYE_OUTER)?, corner(LEFT_EYE_OUTER)?);
         let face = ShapedFace::new(&self.model, &state.shape).ok()?;
-        let mut projected = Vec::new();
-        face.project(camera, &state.pose, &state.animation, &mut projected)
-            .ok()?;
+        let projected = face.project_positions(camera, state).ok()?;
         let points: Vec<DVec2> = projected
             .iter()
             .zip(&self.model.used_vertices)
             .filter(|(_, &used)| used)
-            .map(|(p, _)| p.position)
+            .map(|(&p, _)| p)
             .collect();
-        let at = |v: usize| projected.get(v).map(|p| p.position);
+        let at = |v: usize| projected.get(v).copied();
         Roi::around(&points, at(right)?, at(left)?, &self.options.format)
     }
 }
