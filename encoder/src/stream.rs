@@ -614,9 +614,9 @@ impl Stream {
     }
 
     /// Analyses and codes the next frame slot.
-    /// `seen`: a face-mesh fit of this frame (made while the face was lost), shown
-    /// instead of the last good face when analysis cannot track the frame and the fit is
-    /// a plausible face.
+    /// `seen`: a face-mesh fit of this frame (made while the face was lost): where a
+    /// plausible one is, the analysis starts from it, and it is shown instead of the last
+    /// good face when the analysis cannot track the frame.
     pub(crate) fn push(
         &mut self,
         frame: &Frame,
@@ -637,6 +637,20 @@ impl Stream {
             self.synth.forget_patched_reference()?;
             self.reference_psnr[1] = f64::NAN;
         }
+        // A plausible face the mesh saw while the face was lost is where this frame's
+        // analysis starts: the analysis draws it better than the fit itself (foreman_cif
+        // +0.09-0.13 dB at 300-1000 bit/s), and finds a face that came back far from where
+        // it was held (a_face_seen_while_lost_is_where_the_analysis_starts).
+        let seen = seen
+            .map(|fit| {
+                let state = self.stream_state(fit);
+                let v = self.coded_vector(&state);
+                (state, v)
+            })
+            .filter(|(_, v)| self.bounds.contains(v));
+        if let Some((state, _)) = &seen {
+            self.estimator.set_state(state.clone());
+        }
         let mut analysis = self.estimator.analyse(frame)?;
         if analysis.residual.is_finite() {
             self.residual_sum += analysis.residual;
@@ -652,12 +666,7 @@ impl Stream {
             // The decoder holds the last good face rather than draw a lost fit; a fit
             // that is no face restarts the tracker from it too.
             x.clone_from(&self.last_good);
-            let follow = seen.map(|fit| {
-                let state = self.stream_state(fit);
-                let v = self.coded_vector(&state);
-                (state, v)
-            });
-            match follow.filter(|(_, v)| self.bounds.contains(v)) {
+            match seen {
                 // The mesh saw a plausible face: show it, and track on from it.
                 Some((state, v)) => {
                     self.estimator.set_state(state);

@@ -294,6 +294,67 @@ fn a_dimmed_face_is_tracked_and_a_flat_frame_is_not() {
     );
 }
 
+/// `frame` with its content moved `dx` pels to the left, black coming in from the right.
+fn moved_left(frame: &Frame, dx: usize) -> Frame {
+    let mut out = frame.clone();
+    for (plane, shift, black) in [
+        (&mut out.y, dx, 16),
+        (&mut out.u, dx / 2, 128),
+        (&mut out.v, dx / 2, 128),
+    ] {
+        let w = plane.width;
+        for row in plane.data.chunks_exact_mut(w) {
+            row.copy_within(shift.min(w).., 0);
+            row[w - shift.min(w)..].fill(black);
+        }
+    }
+    out
+}
+
+/// While the face is lost, a face the mesh sees (but that is no frontal, whole face to
+/// recalibrate on) is where the frame's analysis starts: a face back 40 pels from where
+/// it was held is tracked at once, not shown as the mesh's fit.
+#[test]
+fn a_face_seen_while_lost_is_where_the_analysis_starts() {
+    let (format, frames, _) = clip();
+    let mut config = EncoderConfig::new(format);
+    config.frame_reports = true;
+    config.reinit.min_gap_frames = 1;
+    // Every re-fit is turned too far to recalibrate on: the mesh's fits are only seen.
+    config.reinit.max_refit_rotation_deg = 0.0;
+    let mut encoder = Encoder::new(Model::candide3(), config).unwrap();
+    let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
+    let mut input: Vec<Frame> = frames[..10].to_vec();
+    input.extend(std::iter::repeat_n(flat, 6));
+    input.extend(frames[10..].iter().map(|f| moved_left(f, 40)));
+    let mut reports = Vec::new();
+    let mut notices = Vec::new();
+    for f in &input {
+        encoder.send_frame(f.clone()).unwrap();
+        while let Some(o) = encoder.receive() {
+            match o {
+                EncoderOutput::Report(r) => reports.push(*r),
+                EncoderOutput::Notice(n) => notices.push(n),
+                EncoderOutput::Packet(_) => {}
+            }
+        }
+    }
+    encoder.flush().unwrap();
+    let back = reports.iter().find(|r| r.frame == 16).expect("slot 16");
+    assert!(back.consulted_mesh, "the mesh looked at the face's return");
+    assert!(
+        back.analysis.event.is_none(),
+        "tracked at its return: {:?}, {notices:?}",
+        back.analysis.event
+    );
+    assert!(
+        !notices
+            .iter()
+            .any(|n| matches!(n, Notice::Recalibrated { .. })),
+        "{notices:?}"
+    );
+}
+
 /// No texture patch goes out within a second of a lost frame: a patch becomes the
 /// picture later frames are drawn from, and a fit that has not settled would paint its
 /// misfit into all of them. (In this clip, without the rule, one goes 28 frames after
