@@ -574,10 +574,9 @@ impl Encoder {
     fn refit(&mut self, frame: &Frame, slot: u64) -> Result<Option<FaceState>, EncoderError> {
         let reset = self.machine.take_reset();
         let camera = self.stream.as_ref().map(|s| s.header().camera);
-        let last_good = match reset {
-            true => self.stream.as_ref().map(Stream::last_good_state),
-            false => None,
-        };
+        let last_good = reset
+            .then(|| self.stream.as_ref().map(Stream::last_good_state))
+            .flatten();
         let calibrator = self.calibrator()?;
         if reset {
             // From where the face was last tracked (after a loss, or the tracked face

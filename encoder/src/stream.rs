@@ -945,10 +945,10 @@ impl Stream {
             let x = parameter_vector(&self.model, &coded, &self.config.units);
             self.last_good.clone_from(&x);
             // The first analysis from the fit (after a loss or a requested re-fit) is not
-            // held to it as to a tracked frame:
-            // the mesh's fit of a turned head draws it up to 1.4 times larger than the
-            // reference texture matches, and rejecting the analysis for that "jump"
-            // showed the fit at 13 dB where the analysis gives 19 (foreman_cif 149-151).
+            // held to it as to a tracked frame: the mesh's fit of a turned head draws it
+            // up to 1.4 times larger than the reference texture matches, and rejecting the
+            // analysis for that "jump" showed the fit at 13 dB where the analysis gives 19
+            // (foreman_cif 149-151).
             self.previous_good = false;
             self.recalibrations += 1;
             return Ok(());

@@ -3,8 +3,10 @@
 
 use candide::{Frame, Model};
 use facecodec_encoder::calibration::{Calibration, Calibrator};
-use facecodec_encoder::{EncodedPacket, Encoder, EncoderConfig, EncoderOutput, Notice, PacketKind};
-use facecodec_tests::fixture;
+use facecodec_encoder::{
+    EncodedPacket, Encoder, EncoderConfig, EncoderOutput, FrameReport, Notice, PacketKind,
+};
+use facecodec_tests::{fixture, moved_left};
 use facecodec_video::read_all;
 use std::time::Duration;
 
@@ -67,7 +69,14 @@ impl Calibrator for Recording {
 struct Run {
     packets: Vec<EncodedPacket>,
     notices: Vec<Notice>,
-    slots: Vec<u64>,
+    reports: Vec<FrameReport>,
+}
+
+impl Run {
+    /// The slots the reports came for, in order.
+    fn slots(&self) -> Vec<u64> {
+        self.reports.iter().map(|r| r.frame).collect()
+    }
 }
 
 fn drain(encoder: &mut Encoder, run: &mut Run) {
@@ -75,7 +84,7 @@ fn drain(encoder: &mut Encoder, run: &mut Run) {
         match o {
             EncoderOutput::Packet(p) => run.packets.push(p),
             EncoderOutput::Notice(n) => run.notices.push(n),
-            EncoderOutput::Report(r) => run.slots.push(r.frame),
+            EncoderOutput::Report(r) => run.reports.push(*r),
         }
     }
 }
@@ -84,8 +93,20 @@ fn new_run() -> Run {
     Run {
         packets: Vec::new(),
         notices: Vec::new(),
-        slots: Vec::new(),
+        reports: Vec::new(),
     }
+}
+
+/// Every frame of `input` through the encoder, and what came out, to the flush.
+fn run_through(encoder: &mut Encoder, input: &[Frame]) -> Run {
+    let mut run = new_run();
+    for f in input {
+        encoder.send_frame(f.clone()).unwrap();
+        drain(encoder, &mut run);
+    }
+    encoder.flush().unwrap();
+    drain(encoder, &mut run);
+    run
 }
 
 /// Frames at their capture times: a late frame leaves skipped slots, an early one is
@@ -128,7 +149,7 @@ fn timestamps_map_frames_onto_slots() {
         run.notices
     );
     // Slots 0..=11 from the wait and the frames on time, no frame dropped after the face.
-    assert_eq!(&run.slots[..12], &(0..12).collect::<Vec<u64>>()[..]);
+    assert_eq!(&run.slots()[..12], &(0..12).collect::<Vec<u64>>()[..]);
     assert!(run.notices.contains(&Notice::MissingFrames {
         first: 12,
         count: 2
@@ -145,12 +166,12 @@ fn timestamps_map_frames_onto_slots() {
     );
     // After the jump the frames keep their spacing.
     assert_eq!(
-        &run.slots[12..],
+        &run.slots()[12..],
         &[14, 15, 16 + max_gap, 17 + max_gap],
         "{:?}",
         run.notices
     );
-    let last = *run.slots.last().unwrap();
+    let last = *run.slots().last().unwrap();
     assert_eq!(stats.frames, last + 1);
     assert_eq!(stats.missing_frames, 2 + max_gap);
     assert_eq!(stats.frames_before_face, 2);
@@ -183,7 +204,7 @@ fn without_backfill_timed_frames_start_the_stream_at_the_face() {
     }
     let stats = encoder.flush().unwrap();
     drain(&mut encoder, &mut run);
-    assert_eq!(run.slots, (0..10).collect::<Vec<u64>>());
+    assert_eq!(run.slots(), (0..10).collect::<Vec<u64>>());
     assert_eq!(stats.frames, 10);
     assert_eq!(stats.frames_before_face, 45);
     assert!(!run
@@ -204,25 +225,14 @@ fn the_search_after_a_loss_follows_the_face_from_where_it_was_held() {
     let calibrator = Recording(Scripted(cal), calls.clone());
     let mut encoder =
         Encoder::with_calibrator(Model::candide3(), config, Box::new(calibrator)).unwrap();
-    let mut run = new_run();
     let flat = Frame::filled(frames[0].width(), frames[0].height(), 128, 128, 128);
     let mut input: Vec<Frame> = frames[..10].to_vec();
     input.extend(std::iter::repeat_n(flat, 6));
     input.extend(frames.iter().cloned());
-    let mut reports = Vec::new();
-    for f in &input {
-        encoder.send_frame(f.clone()).unwrap();
-        while let Some(o) = encoder.receive() {
-            match o {
-                EncoderOutput::Report(r) => reports.push(*r),
-                EncoderOutput::Notice(n) => run.notices.push(n),
-                EncoderOutput::Packet(p) => run.packets.push(p),
-            }
-        }
-    }
-    encoder.flush().unwrap();
+    let run = run_through(&mut encoder, &input);
     let calls = calls.lock().unwrap().clone();
-    let lost = reports
+    let lost = run
+        .reports
         .iter()
         .find(|r| r.analysis.event.is_some())
         .expect("the flat frames lose the face");
@@ -274,13 +284,7 @@ fn a_dimmed_face_is_tracked_and_a_flat_frame_is_not() {
     let mut input: Vec<Frame> = frames[..10].to_vec();
     input.extend(dimmed.iter().cloned());
     input.push(flat);
-    let mut run = new_run();
-    for f in &input {
-        encoder.send_frame(f.clone()).unwrap();
-        drain(&mut encoder, &mut run);
-    }
-    encoder.flush().unwrap();
-    drain(&mut encoder, &mut run);
+    let run = run_through(&mut encoder, &input);
     let lost: Vec<&Notice> = run
         .notices
         .iter()
@@ -292,23 +296,6 @@ fn a_dimmed_face_is_tracked_and_a_flat_frame_is_not() {
             if *frame == flat_slot && reason.contains("contrast")),
         "{lost:?}"
     );
-}
-
-/// `frame` with its content moved `dx` pels to the left, black coming in from the right.
-fn moved_left(frame: &Frame, dx: usize) -> Frame {
-    let mut out = frame.clone();
-    for (plane, shift, black) in [
-        (&mut out.y, dx, 16),
-        (&mut out.u, dx / 2, 128),
-        (&mut out.v, dx / 2, 128),
-    ] {
-        let w = plane.width;
-        for row in plane.data.chunks_exact_mut(w) {
-            row.copy_within(shift.min(w).., 0);
-            row[w - shift.min(w)..].fill(black);
-        }
-    }
-    out
 }
 
 /// While the face is lost, a face the mesh sees (but that is no frontal, whole face to
@@ -327,19 +314,9 @@ fn a_face_seen_while_lost_is_where_the_analysis_starts() {
     let mut input: Vec<Frame> = frames[..10].to_vec();
     input.extend(std::iter::repeat_n(flat, 6));
     input.extend(frames[10..].iter().map(|f| moved_left(f, 40)));
-    let mut reports = Vec::new();
-    let mut notices = Vec::new();
-    for f in &input {
-        encoder.send_frame(f.clone()).unwrap();
-        while let Some(o) = encoder.receive() {
-            match o {
-                EncoderOutput::Report(r) => reports.push(*r),
-                EncoderOutput::Notice(n) => notices.push(n),
-                EncoderOutput::Packet(_) => {}
-            }
-        }
-    }
-    encoder.flush().unwrap();
+    let Run {
+        reports, notices, ..
+    } = run_through(&mut encoder, &input);
     let back = reports.iter().find(|r| r.frame == 16).expect("slot 16");
     assert!(back.consulted_mesh, "the mesh looked at the face's return");
     assert!(
@@ -375,24 +352,25 @@ fn no_patch_is_made_while_the_track_settles_after_a_loss() {
         input.extend(frames.iter().cloned());
         input.extend(frames.iter().rev().cloned());
     }
-    let (mut patches, mut lost) = (Vec::new(), Vec::new());
-    for f in &input {
-        encoder.send_frame(f.clone()).unwrap();
-        while let Some(o) = encoder.receive() {
-            match o {
-                EncoderOutput::Packet(p) => {
-                    if let facecodec_protocol::Packet::ReferenceTexture(t) = &p.packet {
-                        if t.codec == facecodec_protocol::texture_codec::RESIDUAL_PATCH {
-                            patches.push(t.frame_index);
-                        }
-                    }
-                }
-                EncoderOutput::Report(r) if r.analysis.event.is_some() => lost.push(r.frame),
-                _ => {}
+    let run = run_through(&mut encoder, &input);
+    let patches: Vec<u64> = run
+        .packets
+        .iter()
+        .filter_map(|p| match &p.packet {
+            facecodec_protocol::Packet::ReferenceTexture(t)
+                if t.codec == facecodec_protocol::texture_codec::RESIDUAL_PATCH =>
+            {
+                Some(t.frame_index)
             }
-        }
-    }
-    encoder.flush().unwrap();
+            _ => None,
+        })
+        .collect();
+    let lost: Vec<u64> = run
+        .reports
+        .iter()
+        .filter(|r| r.analysis.event.is_some())
+        .map(|r| r.frame)
+        .collect();
     // One second of the clip's 29.97 fps.
     let settle = 30;
     assert!(!lost.is_empty(), "the flat frames lose the face");
@@ -446,21 +424,14 @@ fn the_analysis_may_correct_a_recalibrated_fit_at_once() {
     let mut input: Vec<Frame> = frames[..10].to_vec();
     input.extend(std::iter::repeat_n(flat, 6));
     input.extend(frames.iter().cloned());
-    let mut run = new_run();
+    let run = run_through(&mut encoder, &input);
     // The face's projected size: its scale over its distance from the camera.
     let size = |s: &candide::FaceState| s.pose.scale / (camera.d - s.pose.translation.z);
-    let mut sizes = Vec::new();
-    for f in &input {
-        encoder.send_frame(f.clone()).unwrap();
-        while let Some(o) = encoder.receive() {
-            match o {
-                EncoderOutput::Report(r) => sizes.push((r.frame, size(&r.analysis.state))),
-                EncoderOutput::Notice(n) => run.notices.push(n),
-                EncoderOutput::Packet(p) => run.packets.push(p),
-            }
-        }
-    }
-    encoder.flush().unwrap();
+    let sizes: Vec<(u64, f64)> = run
+        .reports
+        .iter()
+        .map(|r| (r.frame, size(&r.analysis.state)))
+        .collect();
     let recalibrated = run
         .notices
         .iter()

@@ -49,11 +49,10 @@ impl Roi {
         if landmarks.len() != LANDMARK_COUNT {
             return None;
         }
-        let points: Vec<DVec2> = landmarks.iter().map(|p| p.truncate()).collect();
         Roi::around(
-            &points,
-            points[RIGHT_EYE_OUTER],
-            points[LEFT_EYE_OUTER],
+            landmarks.iter().map(|p| p.truncate()),
+            landmarks[RIGHT_EYE_OUTER].truncate(),
+            landmarks[LEFT_EYE_OUTER].truncate(),
             format,
         )
     }
@@ -63,7 +62,7 @@ impl Roi {
     /// level eyes, the points' bounding box in that rotated frame, side = 1.5 x its longer
     /// edge. None without a usable box.
     pub fn around(
-        points: &[DVec2],
+        points: impl IntoIterator<Item = DVec2>,
         right_eye: DVec2,
         left_eye: DVec2,
         format: &VideoFormat,
@@ -75,7 +74,7 @@ impl Roi {
         let into = |p: DVec2| DVec2::new(c * p.x + s * p.y, -s * p.x + c * p.y);
         let mut lo = DVec2::splat(f64::INFINITY);
         let mut hi = DVec2::splat(f64::NEG_INFINITY);
-        for &p in points {
+        for p in points {
             let p = into(format.to_display(p));
             lo = lo.min(p);
             hi = hi.max(p);

@@ -1,28 +1,9 @@
 //! Following a face from a region of interest that another tracker gave: the mesh
 //! settles onto the face even where that region is well off it.
 
-use candide::Frame;
 use facecodec_facemesh::{FaceTracker, TrackerOptions};
-use facecodec_tests::fixture;
+use facecodec_tests::{fixture, moved_left};
 use facecodec_video::read_all;
-
-/// `frame` with its content moved `dx` pels to the left (a head leaving the frame),
-/// black coming in from the right.
-fn moved_left(frame: &Frame, dx: usize) -> Frame {
-    let mut out = frame.clone();
-    for (plane, shift, black) in [
-        (&mut out.y, dx, 16),
-        (&mut out.u, dx / 2, 128),
-        (&mut out.v, dx / 2, 128),
-    ] {
-        let w = plane.width;
-        for row in plane.data.chunks_exact_mut(w) {
-            row.copy_within(shift.min(w).., 0);
-            row[w - shift.min(w)..].fill(black);
-        }
-    }
-    out
-}
 
 #[test]
 fn a_followed_region_well_off_the_face_settles_onto_it() {

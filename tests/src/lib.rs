@@ -39,6 +39,24 @@ pub fn shared_sequence(name: &str) -> Option<PathBuf> {
     path.exists().then_some(path)
 }
 
+/// `frame` with its content moved `dx` pels to the left (a head leaving the frame),
+/// black coming in from the right.
+pub fn moved_left(frame: &candide::Frame, dx: usize) -> candide::Frame {
+    let mut out = frame.clone();
+    for (plane, shift, black) in [
+        (&mut out.y, dx, 16),
+        (&mut out.u, dx / 2, 128),
+        (&mut out.v, dx / 2, 128),
+    ] {
+        let w = plane.width;
+        for row in plane.data.chunks_exact_mut(w.max(1)) {
+            row.copy_within(shift.min(w).., 0);
+            row[w - shift.min(w)..].fill(black);
+        }
+    }
+    out
+}
+
 /// Errors of the test tools.
 #[derive(Debug, thiserror::Error)]
 pub enum ToolError {

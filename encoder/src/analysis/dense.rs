@@ -934,8 +934,6 @@ fn points_on_grid(
     }));
 }
 
-/// Huber's weight: 1 inside the threshold, threshold/|r| outside.
-#[inline]
 /// The standard deviation of some values (0 for none).
 fn standard_deviation(values: impl Iterator<Item = f64>) -> f64 {
     let (mut n, mut sum, mut squares) = (0usize, 0.0, 0.0);
@@ -951,6 +949,8 @@ fn standard_deviation(values: impl Iterator<Item = f64>) -> f64 {
     (squares / n as f64 - mean * mean).max(0.0).sqrt()
 }
 
+/// Huber's weight: 1 inside the threshold, threshold/|r| outside.
+#[inline]
 fn huber_weight(r: f32, threshold: f32) -> f32 {
     if r.abs() <= threshold {
         1.0
@@ -1041,11 +1041,13 @@ impl MotionEstimator for DenseEstimator {
             self.options.min_visible,
         );
         // Measured only where the gain is at its bound (no frame of the shared sequences).
-        let contrast =
-            match analysis.event.is_none() && self.options.photometric && self.gain <= MIN_GAIN {
-                true => self.face_contrast(frame) / self.reference_contrast().max(1e-9),
-                false => f64::INFINITY,
-            };
+        let at_bound =
+            analysis.event.is_none() && self.options.photometric && self.gain <= MIN_GAIN;
+        let contrast = if at_bound {
+            self.face_contrast(frame) / self.reference_contrast().max(1e-9)
+        } else {
+            f64::INFINITY
+        };
         if contrast < MIN_CONTRAST_SHARE {
             analysis.event = Some(TrackingEvent::NoContrast { contrast });
             // The frame says nothing of the lighting: the next one starts afresh.

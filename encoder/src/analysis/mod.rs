@@ -124,7 +124,6 @@ pub fn au_bounds(auv: Auv) -> (f64, f64) {
     }
 }
 
-/// Fraction of the model's used vertices that project inside the frame.
 /// The corners (lowest, highest) of the box around the used vertices' finite positions;
 /// infinite corners for none.
 pub(crate) fn used_bounds<'a>(
@@ -140,6 +139,7 @@ pub(crate) fn used_bounds<'a>(
     (low, high)
 }
 
+/// Fraction of the model's used vertices that project inside the frame.
 pub fn visible_fraction(
     points: &[candide::ImagePoint],
     used: &[bool],

@@ -25,7 +25,7 @@ use candide::{Camera, FaceState, Frame, ImagePoint, Model, Pose, ShapedFace};
 use facecodec_facemesh::topology::{LEFT_EYE_OUTER, RIGHT_EYE_OUTER};
 use facecodec_facemesh::{FaceTracker, Roi, TrackerOptions};
 use facecodec_video::VideoFormat;
-use glam::{DVec2, DVec3};
+use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -309,13 +309,12 @@ impl MeshCalibrator {
         let (right, left) = (corner(RIGHT_EYE_OUTER)?, corner(LEFT_EYE_OUTER)?);
         let face = ShapedFace::new(&self.model, &state.shape).ok()?;
         let projected = face.project_positions(camera, state).ok()?;
-        let points: Vec<DVec2> = projected
+        let points = projected
             .iter()
             .zip(&self.model.used_vertices)
             .filter(|(_, &used)| used)
-            .map(|(&p, _)| p)
-            .collect();
+            .map(|(&p, _)| p);
         let at = |v: usize| projected.get(v).copied();
-        Roi::around(&points, at(right)?, at(left)?, &self.options.format)
+        Roi::around(points, at(right)?, at(left)?, &self.options.format)
     }
 }
