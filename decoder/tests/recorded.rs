@@ -105,11 +105,14 @@ fn committed_stream_decodes_to_the_committed_parameters_and_frames() {
 }
 
 /// The clip's stream as the 1.4 encoder wrote it, and frames 0, 15 and 29 as the 1.4
-/// decoder drew them (committed before stream 1.5); the same of 1.5 (before 1.6).
+/// decoder drew them (committed before stream 1.5); the same of 1.5 (before 1.6) and
+/// of 1.6 (before 1.7).
 const CLIP_STREAM_1_4: &str = "carphone_clip_qcif.v1_4.fcdc";
 const CLIP_FRAMES_1_4: &str = "carphone_clip_qcif.v1_4.decoded.y4m";
 const CLIP_STREAM_1_5: &str = "carphone_clip_qcif.v1_5.fcdc";
 const CLIP_FRAMES_1_5: &str = "carphone_clip_qcif.v1_5.decoded.y4m";
+const CLIP_STREAM_1_6: &str = "carphone_clip_qcif.v1_6.fcdc";
+const CLIP_FRAMES_1_6: &str = "carphone_clip_qcif.v1_6.decoded.y4m";
 
 /// The stream `stream` of minor version `minor` is drawn exactly as its own decoder drew
 /// it (`frames`), and relabelled as the next minor version it is drawn otherwise: the
@@ -156,4 +159,56 @@ fn a_version_1_4_stream_is_drawn_exactly_as_the_1_4_decoder_drew_it() {
 #[test]
 fn a_version_1_5_stream_is_drawn_exactly_as_the_1_5_decoder_drew_it() {
     drawn_exactly_as_its_decoder_drew_it(CLIP_STREAM_1_5, CLIP_FRAMES_1_5, 5);
+}
+
+/// 1.7 adds the adaptive predictor as a new value of the Header's α (9): a 1.6 stream's
+/// α of 4/8 keeps its meaning, so the stream is drawn exactly as the 1.6 decoder drew it,
+/// and relabelled 1.7 it is drawn the same (no rule of 1.7 applies to it).
+#[test]
+fn a_version_1_6_stream_is_drawn_exactly_as_the_1_6_decoder_drew_it() {
+    let bytes = std::fs::read(fixture(CLIP_STREAM_1_6)).unwrap();
+    assert_eq!(&bytes[4..6], &[1, 6], "a 1.6 stream");
+    let (_, stored) = read_all(fixture(CLIP_FRAMES_1_6)).unwrap();
+    assert_eq!(stored.len(), STORED.len());
+    let mut relabelled = bytes.clone();
+    relabelled[5] = 7;
+    assert_eq!(&relabelled[6..9], &[0x01, 0xfb, 0x01]);
+    let end = 9 + 251;
+    relabelled[10] = 7;
+    let check = facecodec_protocol::crc32(&relabelled[6..end]).to_le_bytes();
+    relabelled[end..end + 4].copy_from_slice(&check);
+    for (label, stream) in [("1.6", &bytes), ("relabelled 1.7", &relabelled)] {
+        let d = decode_bytes(stream, 1 << 16);
+        assert!(d.fatal.is_none(), "{label}: {:?}", d.fatal);
+        assert_eq!(d.frames.len(), 30);
+        for (s, &k) in stored.iter().zip(&STORED) {
+            assert!(
+                d.frames[k] == *s,
+                "{label}: frame {k} differs from the 1.6 decoder's"
+            );
+        }
+    }
+}
+
+/// The committed stream is a 1.7 one with the adaptive predictor (the encoder's default).
+#[test]
+fn the_committed_stream_uses_the_adaptive_predictor() {
+    let bytes = std::fs::read(fixture("carphone_clip_qcif.fcdc")).unwrap();
+    assert_eq!(&bytes[4..6], &[1, 7]);
+    let mut reader = facecodec_protocol::StreamReader::new();
+    reader.feed(&bytes);
+    reader.finish();
+    let header = reader
+        .drain()
+        .into_iter()
+        .find_map(|p| match p {
+            Ok(facecodec_protocol::Packet::Header(h)) => Some(h),
+            _ => None,
+        })
+        .expect("the stream's Header");
+    assert!(header.adapts_prediction());
+    assert_eq!(
+        header.quant.predictor_alpha8,
+        facecodec_protocol::ADAPTIVE_PREDICTOR
+    );
 }

@@ -48,7 +48,7 @@ pub use params::{
 pub use patch::{
     decode_patch, encode_patch, patch_step, ResidualPlane, TexturePatch, MAX_STEP_INDEX,
 };
-pub use quant::{knob_factor, QuantTable, MAX_Q, POSE_COUNT};
+pub use quant::{knob_factor, QuantTable, ADAPTIVE_PREDICTOR, MAX_Q, POSE_COUNT};
 pub use rate::{RateConfig, RateController, RateReport};
 pub use session::{StreamDecoder, StreamEvent};
 pub use stream::{signature, StreamReader, StreamWriter, SIGNATURE_LEN};

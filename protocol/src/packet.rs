@@ -9,7 +9,7 @@
 
 use crate::bytes::{crc16, crc32, parse_varint, ByteReader, ByteWriter, VarintParse};
 use crate::error::{ProtocolError, Result};
-use crate::quant::{QuantTable, MAX_Q, POSE_COUNT};
+use crate::quant::{QuantTable, ADAPTIVE_PREDICTOR, MAX_Q, POSE_COUNT};
 use candide::{Auv, Camera, ChromaSiting, Model};
 
 /// Stream signature (SPEC.md §2), followed by major and minor version bytes.
@@ -17,7 +17,7 @@ pub const MAGIC: [u8; 4] = *b"FCDC";
 /// Major version: a decoder refuses any other.
 pub const VERSION_MAJOR: u8 = 1;
 /// Minor version: additions only (new packet types, trailing payload fields).
-pub const VERSION_MINOR: u8 = 6;
+pub const VERSION_MINOR: u8 = 7;
 
 /// Packet type bytes (SPEC.md §3, table 1).
 pub mod kind {
@@ -134,6 +134,11 @@ impl Header {
         }
     }
 
+    /// Whether each parameter's predictor learns its damping (SPEC §5.2, version 1.7).
+    pub fn adapts_prediction(&self) -> bool {
+        self.quant.predictor_alpha8 == ADAPTIVE_PREDICTOR
+    }
+
     /// Whether the stream's patches and refinements are deblocked (SPEC §4.2.1, from
     /// version 1.6 on).
     pub fn deblocks_patches(&self) -> bool {
@@ -225,7 +230,14 @@ impl Header {
                 "every step must be finite and > 0",
             ));
         }
-        if self.quant.predictor_alpha8 > 8 {
+        if self.quant.predictor_alpha8 == ADAPTIVE_PREDICTOR {
+            if self.minor_version < 7 {
+                return Err(ProtocolError::invalid(
+                    "predictor",
+                    "the adaptive predictor is version 1.7's",
+                ));
+            }
+        } else if self.quant.predictor_alpha8 > 8 {
             return Err(ProtocolError::invalid("predictor", "alpha above 8/8"));
         }
         let cam = &self.camera;

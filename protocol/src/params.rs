@@ -241,6 +241,53 @@ struct CodecState {
     last: (i64, Vec<f64>),
     prev: Option<(i64, Vec<f64>)>,
     q: u8,
+    /// The adaptive predictor's learning (SPEC.md §5.2), per parameter; empty for a
+    /// fixed damping.
+    learnt: Vec<LearntDamping>,
+    /// The virtual anchor's frame (the base state at frame −1 of the Header, i − 1 of a
+    /// Recalibration at i) while it is one of the two anchors: it is no observed motion.
+    virtual_anchor: Option<i64>,
+}
+
+/// One parameter's record of its past predictions and moves (SPEC.md §5.2, version
+/// 1.7), decayed by λ per anchor: A = Σ d̂·d / s² and B = Σ d̂² / s² of the predicted
+/// moves d̂ (undamped) against the moves d that came (s the base step), and M = Σ v²,
+/// W = Σ 1 of the moves per frame v.
+#[derive(Debug, Clone, Copy, Default)]
+struct LearntDamping {
+    agreement: f64,
+    energy: f64,
+    squared_moves: f64,
+    moves: f64,
+    /// The damping they give, clamp((A + 1/2) / (B + 1), 0, 1): the least-squares
+    /// damping of the past predictions, with the fixed predictor's 1/2 as one more.
+    damping: f64,
+}
+
+/// The adaptive predictor's forgetting factor λ per anchor (the binary64 nearest 0.995):
+/// a memory of about 200 coded frames. Measured on the shared sequences and the
+/// similarity-warped portrait, face PSNR averaged over 250-600 bit/s without patches,
+/// against the fixed α = 1/2: 0.97 +0.02 to +0.21 dB but foreman −0.11, 0.99 carphone
+/// −0.07, 0.995 +0.06 to +0.22 on all six (the portrait +0.65 / +0.85).
+const DAMPING_MEMORY: f64 = 0.995;
+
+/// The damping before any prediction has been seen: the fixed predictor's 1/2.
+const PRIOR_DAMPING: f64 = 0.5;
+
+/// A predicted move is at most this many times the RMS of the moves per frame seen
+/// (times the frames ahead): a jump (a re-fit, the end of a held face) is not
+/// extrapolated. Measured on foreman (the fast turns and re-fits) over 13 rates from 250
+/// to 2000 bit/s: frames below 15 dB 49 with the fixed predictor, 56 learning without
+/// the limit, 43 with it; face PSNR 20.70 / 20.81 / 20.82 dB on average (4: as none).
+const MOVE_LIMIT: f64 = 2.0;
+
+impl LearntDamping {
+    fn new() -> LearntDamping {
+        LearntDamping {
+            damping: PRIOR_DAMPING,
+            ..LearntDamping::default()
+        }
+    }
 }
 
 impl CodecState {
@@ -253,6 +300,12 @@ impl CodecState {
             base,
             prev: None,
             q: default_start_q(),
+            virtual_anchor: Some(-1),
+            learnt: if header.adapts_prediction() {
+                vec![LearntDamping::new(); header.parameter_count()]
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -260,11 +313,14 @@ impl CodecState {
         self.base.len()
     }
 
-    /// Restart prediction at `frame` with `values` (Refresh, Recalibration).
-    fn restart(&mut self, frame: i64, values: Vec<f64>) {
+    /// Restart prediction at `frame` with `values` (Refresh: the frame's; Recalibration:
+    /// the base state, `virtual_anchor`).
+    fn restart(&mut self, frame: i64, values: Vec<f64>, virtual_anchor: bool) {
         self.ctx = Contexts::new(self.p());
         self.last = (frame, values);
         self.prev = None;
+        self.learnt.fill(LearntDamping::new());
+        self.virtual_anchor = virtual_anchor.then_some(frame);
     }
 
     /// SPEC.md §5.2: p = r1 + α·(r1 − r2)·(n − t1)/(t1 − t2), α = alpha8/8; first-order
@@ -273,8 +329,26 @@ impl CodecState {
         let (t1, r1) = &self.last;
         match &self.prev {
             Some((t2, r2)) if self.quant.predictor_alpha8 > 0 && t1 > t2 => {
-                let factor = (self.quant.predictor_alpha8 as f64 / 8.0)
-                    * ((frame - t1) as f64 / (t1 - t2) as f64).min(4.0);
+                let reach = ((frame - t1) as f64 / (t1 - t2) as f64).min(4.0);
+                if !self.learnt.is_empty() {
+                    return r1
+                        .iter()
+                        .zip(r2)
+                        .zip(&self.learnt)
+                        .map(|((a, b), learnt)| {
+                            let moved = learnt.damping * reach * (a - b);
+                            let typical = (learnt.squared_moves / learnt.moves).sqrt();
+                            let limit = MOVE_LIMIT * typical * (frame - t1) as f64;
+                            // No moves seen yet (W = 0: NaN): no limit.
+                            if learnt.moves > 0.0 && limit >= 0.0 {
+                                a + moved.clamp(-limit, limit)
+                            } else {
+                                a + moved
+                            }
+                        })
+                        .collect();
+                }
+                let factor = (self.quant.predictor_alpha8 as f64 / 8.0) * reach;
                 r1.iter()
                     .zip(r2)
                     .map(|(a, b)| a + factor * (a - b))
@@ -285,8 +359,44 @@ impl CodecState {
     }
 
     fn anchor(&mut self, frame: i64, values: Vec<f64>) {
+        self.learn(frame, &values);
         let old = std::mem::replace(&mut self.last, (frame, values));
         self.prev = Some(old);
+    }
+
+    /// The adaptive predictor's update at a new anchor `(frame, values)` (SPEC.md §5.2):
+    /// the move the last two anchors predicted for it, undamped, against the move it made.
+    fn learn(&mut self, frame: i64, values: &[f64]) {
+        let (t1, r1) = &self.last;
+        let Some((t2, r2)) = &self.prev else {
+            return;
+        };
+        if self.learnt.is_empty() || t1 <= t2 || frame <= *t1 || self.virtual_anchor == Some(*t2) {
+            return;
+        }
+        let reach = ((frame - t1) as f64 / (t1 - t2) as f64).min(4.0);
+        for (k, learnt) in self.learnt.iter_mut().enumerate() {
+            let (Some(&r0), Some(&a), Some(&b)) = (values.get(k), r1.get(k), r2.get(k)) else {
+                continue;
+            };
+            let predicted = reach * (a - b);
+            let moved = r0 - a;
+            let step = self.quant.base_steps.get(k).copied().unwrap_or(1.0) as f64;
+            // In base steps squared, so that the prior weighs one step's prediction.
+            let scale = step * step;
+            learnt.agreement = DAMPING_MEMORY * learnt.agreement + predicted * moved / scale;
+            learnt.energy = DAMPING_MEMORY * learnt.energy + predicted * predicted / scale;
+            let per_frame = moved / (frame - t1) as f64;
+            learnt.squared_moves = DAMPING_MEMORY * learnt.squared_moves + per_frame * per_frame;
+            learnt.moves = DAMPING_MEMORY * learnt.moves + 1.0;
+            let damping = (learnt.agreement + PRIOR_DAMPING) / (learnt.energy + 1.0);
+            // Finite for every stream's values (|x| ≤ MAX_ABS_VALUE); NaN would not clamp.
+            learnt.damping = if damping.is_finite() {
+                damping.clamp(0.0, 1.0)
+            } else {
+                PRIOR_DAMPING
+            };
+        }
     }
 
     /// Linear interpolation of skipped frame `n` between the last anchor and `next`.
@@ -654,7 +764,7 @@ impl ParameterEncoder {
                 self.packets.push(packet);
                 self.reconstructed
                     .push((n, recon.iter().map(|&v| v as f32).collect()));
-                self.state.restart(n as i64, recon);
+                self.state.restart(n as i64, recon, false);
                 self.state.q = q;
             }
             FrameKind::Skip | FrameKind::Code => {
@@ -778,7 +888,7 @@ impl ParameterEncoder {
         self.packets.push(packet);
         self.state.base = state.iter().map(|&v| v as f64).collect();
         let base = self.state.base.clone();
-        self.state.restart(self.next_frame as i64 - 1, base);
+        self.state.restart(self.next_frame as i64 - 1, base, true);
         Ok(emitted)
     }
 
@@ -1227,7 +1337,7 @@ impl ParameterDecoder {
         }
         let f: Vec<f32> = values.iter().map(|&v| v as f32).collect();
         self.emit(out, r.frame_index, f, FrameOrigin::Refresh);
-        self.state.restart(r.frame_index as i64, values);
+        self.state.restart(r.frame_index as i64, values, false);
         self.state.q = r.q;
         self.synced = true;
     }
@@ -1262,7 +1372,7 @@ impl ParameterDecoder {
         }
         self.state.base = c.state.iter().map(|&v| v as f64).collect();
         let base = self.state.base.clone();
-        self.state.restart(c.frame_index as i64 - 1, base);
+        self.state.restart(c.frame_index as i64 - 1, base, true);
         self.synced = true;
         out.push(DecoderEvent::Recalibrated(c.clone()));
     }

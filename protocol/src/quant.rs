@@ -29,13 +29,18 @@ pub fn knob_factor(q: u8) -> f64 {
     QUARTER_POWERS[(q % 4) as usize] * (1u64 << (q / 4)) as f64
 }
 
+/// `QuantTable::predictor_alpha8` for the adaptive predictor (SPEC.md §5.2, version 1.7):
+/// each parameter's damping learnt from its own past predictions, on both ends.
+pub const ADAPTIVE_PREDICTOR: u8 = 9;
+
 /// Per-parameter base steps (the steps at q = 0) and the DPCM predictor (SPEC.md §5.2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct QuantTable {
     /// One base step per parameter, in the parameter's units (rad, pel, AU value).
     pub base_steps: Vec<f32>,
     /// Predictor damping α in eighths: 0 = first-order (previous value), 8 = full linear
-    /// extrapolation; 4 = the default, half the last velocity.
+    /// extrapolation, 4 = half the last velocity; [`ADAPTIVE_PREDICTOR`] (the default,
+    /// version 1.7) = per parameter, the damping that best predicted its past frames.
     pub predictor_alpha8: u8,
 }
 
@@ -51,7 +56,7 @@ impl QuantTable {
         base_steps.extend(std::iter::repeat_n(0.004f32, au_count));
         QuantTable {
             base_steps,
-            predictor_alpha8: 4,
+            predictor_alpha8: ADAPTIVE_PREDICTOR,
         }
     }
 

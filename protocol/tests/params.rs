@@ -372,3 +372,67 @@ proptest! {
         }
     }
 }
+
+/// Bits a whole trajectory costs at knob `q`, every frame coded, with the Header's
+/// predictor `alpha8`; and the decoder's values are the encoder's.
+fn coded_bits(trajectory: &[Vec<f32>], alpha8: u8, q: u8) -> u64 {
+    let model = Model::candide3();
+    let mut h = header(&model);
+    h.quant.predictor_alpha8 = alpha8;
+    let mut enc = ParameterEncoder::new(&h, PacketConfig::frames(15)).unwrap();
+    let mut bits = 0;
+    for x in trajectory {
+        bits += enc.push(x, FrameControl::code(q)).unwrap().emitted_bits;
+    }
+    bits += enc.finish().unwrap();
+    let recon = enc.take_reconstructed();
+    let frames = frames_of(&decode_all(&h, &enc.take_packets()));
+    assert_eq!(recon.len(), frames.len());
+    for ((n, v), (m, w, _)) in recon.iter().zip(&frames) {
+        assert_eq!((n, v), (m, w), "alpha8 {alpha8}");
+    }
+    bits
+}
+
+/// SPEC §5.2 (1.7): the adaptive predictor learns each parameter's damping from its own
+/// past predictions, so a smooth motion (which the full velocity predicts) costs fewer
+/// bits than with the fixed half velocity, and a jerky one (which a velocity predicts
+/// badly) not many more than with it.
+#[test]
+fn the_adaptive_predictor_learns_smooth_and_jerky_motion() {
+    assert_eq!(
+        Header::new(&Model::candide3(), 176, 144, (30, 1), &[])
+            .quant
+            .predictor_alpha8,
+        ADAPTIVE_PREDICTOR
+    );
+    // Every parameter a slow swing of a few steps a frame (q 8: 4 base steps).
+    let smooth_motion: Vec<Vec<f32>> = (0..300)
+        .map(|n| {
+            let phase = n as f32 * std::f32::consts::TAU / 120.0;
+            let steps = QuantTable::default_for(176, 8).base_steps;
+            steps
+                .iter()
+                .enumerate()
+                .map(|(k, s)| 400.0 * s * (phase + k as f32).sin())
+                .collect()
+        })
+        .collect();
+    let (adaptive, fixed) = (
+        coded_bits(&smooth_motion, ADAPTIVE_PREDICTOR, 8),
+        coded_bits(&smooth_motion, 4, 8),
+    );
+    assert!(
+        (adaptive as f64) < 0.9 * fixed as f64,
+        "smooth: adaptive {adaptive} bits, fixed 1/2 {fixed}"
+    );
+    let jerky_motion = jerky(300, 30.0, 8, 3);
+    let (adaptive, fixed) = (
+        coded_bits(&jerky_motion, ADAPTIVE_PREDICTOR, 8),
+        coded_bits(&jerky_motion, 4, 8),
+    );
+    assert!(
+        (adaptive as f64) < 1.05 * fixed as f64,
+        "jerky: adaptive {adaptive} bits, fixed 1/2 {fixed}"
+    );
+}

@@ -613,3 +613,39 @@ fn only_the_damaged_bytes_are_lost(bad: &[u8]) {
         assert_eq!(skips, expected, "chunk {chunk}");
     }
 }
+
+/// The adaptive predictor (α = 9, SPEC §4.1) is version 1.7's: a Header that says 1.6
+/// with it is invalid, and so is any α above 9.
+#[test]
+fn the_adaptive_predictor_needs_version_1_7() {
+    let model = Model::candide3();
+    let h = header(&model);
+    assert_eq!(h.quant.predictor_alpha8, ADAPTIVE_PREDICTOR);
+    let bytes = Packet::Header(Box::new(h.clone())).to_bytes().unwrap();
+    assert!(decode_packet(&bytes).is_ok());
+    // type, 2-byte length, major, minor, ..., CRC-32 at the end.
+    let relabel = |bytes: &[u8], at: usize, value: u8| {
+        let mut b = bytes.to_vec();
+        b[at] = value;
+        let end = b.len() - 4;
+        let crc = facecodec_protocol::crc32(&b[..end]).to_le_bytes();
+        b[end..].copy_from_slice(&crc);
+        b
+    };
+    assert_eq!(bytes[4], 7);
+    assert!(
+        decode_packet(&relabel(&bytes, 4, 6)).is_err(),
+        "1.6 with α 9"
+    );
+    let alpha_at = bytes.len() - 4 - 1 - 4 * h.parameter_count() - 1;
+    assert_eq!(bytes[alpha_at], ADAPTIVE_PREDICTOR);
+    assert!(
+        decode_packet(&relabel(&bytes, alpha_at, 10)).is_err(),
+        "α 10"
+    );
+    let fixed = relabel(&bytes, alpha_at, 4);
+    let Packet::Header(back) = decode_packet(&relabel(&fixed, 4, 6)).unwrap() else {
+        panic!("not a header");
+    };
+    assert!(!back.adapts_prediction());
+}
