@@ -28,6 +28,8 @@ fn pictures(minor: u8) -> [Frame; 2] {
     // A face of a third of the frame's height, straight ahead.
     header.model_scale = 0.33 * h as f64 * header.camera.d / header.camera.fx;
     header.minor_version = minor;
+    // The adaptive predictor is 1.7's: an older Header has a fixed one.
+    header.quant.predictor_alpha8 = 4;
     let mut synthesizer = Synthesizer::new(model, &header).unwrap();
     synthesizer
         .set_texture(textured(w as usize, h as usize))

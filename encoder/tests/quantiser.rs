@@ -175,6 +175,7 @@ fn a_stream_before_the_closing_lids_keeps_the_motions_step() {
     let reference = portrait_frame();
     let (model, mut header, motion_step, k) = portrait_header(&reference);
     header.minor_version = 4;
+    header.quant.predictor_alpha8 = 4;
     header.quant.base_steps[k] = motion_step;
     weigh_closing_lids(&model, &mut header, &reference).unwrap();
     assert_eq!(header.quant.base_steps[k], motion_step);

@@ -107,7 +107,7 @@ pub struct Header {
     /// The stream's minor version, as read and as written ([`Header::new`]: this
     /// library's, [`VERSION_MINOR`]). What a decoder draws follows it (SPEC §4.10: the
     /// eyes of 1.5; §4.2.1: the patches of 1.6), so a header read and written again
-    /// keeps it.
+    /// keeps it; the adaptive predictor (α = 9, SPEC §5.2) needs 1.7.
     pub minor_version: u8,
 }
 
@@ -238,7 +238,10 @@ impl Header {
                 ));
             }
         } else if self.quant.predictor_alpha8 > 8 {
-            return Err(ProtocolError::invalid("predictor", "alpha above 8/8"));
+            return Err(ProtocolError::invalid(
+                "predictor",
+                "alpha above 8/8 and not the adaptive predictor (9)",
+            ));
         }
         let cam = &self.camera;
         let floats = [cam.fx, cam.fy, cam.j0, cam.i0, cam.d, self.model_scale];

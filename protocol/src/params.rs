@@ -245,7 +245,8 @@ struct CodecState {
     /// fixed damping.
     learnt: Vec<LearntDamping>,
     /// The virtual anchor's frame (the base state at frame −1 of the Header, i − 1 of a
-    /// Recalibration at i) while it is one of the two anchors: it is no observed motion.
+    /// Recalibration at i; None after a Refresh): it is no observed motion, so no
+    /// prediction from it is learnt from (it is an anchor for two anchors at most).
     virtual_anchor: Option<i64>,
 }
 
@@ -323,7 +324,8 @@ impl CodecState {
         self.virtual_anchor = virtual_anchor.then_some(frame);
     }
 
-    /// SPEC.md §5.2: p = r1 + α·(r1 − r2)·(n − t1)/(t1 − t2), α = alpha8/8; first-order
+    /// SPEC.md §5.2: p = r1 + α·(r1 − r2)·(n − t1)/(t1 − t2), α = alpha8/8, or with the
+    /// adaptive predictor each parameter's learnt damping and the move limited; first-order
     /// (p = r1) until two anchors exist.
     fn predict(&self, frame: i64) -> Vec<f64> {
         let (t1, r1) = &self.last;
@@ -360,6 +362,12 @@ impl CodecState {
 
     fn anchor(&mut self, frame: i64, values: Vec<f64>) {
         self.learn(frame, &values);
+        self.shift_anchors(frame, values);
+    }
+
+    /// The new anchor takes the last one's place, without learning (the decoder's replay
+    /// of a packet's anchors, which only interpolates).
+    fn shift_anchors(&mut self, frame: i64, values: Vec<f64>) {
         let old = std::mem::replace(&mut self.last, (frame, values));
         self.prev = Some(old);
     }
@@ -1279,7 +1287,7 @@ impl ParameterDecoder {
                     }
                     let values = r.iter().map(|&v| v as f32).collect();
                     self.emit(out, n, values, FrameOrigin::Coded);
-                    replay.anchor(n as i64, r);
+                    replay.shift_anchors(n as i64, r);
                 }
             }
         }
@@ -1393,3 +1401,97 @@ const MAX_UNUSED_BITS: usize = 16;
 /// one is reported as a single Concealed event, so a forged frame index cannot make it
 /// output billions of frames.
 pub const MAX_CONCEAL: u64 = 300;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::POSE_COUNT;
+    use candide::Model;
+
+    /// A state with the adaptive predictor and one parameter of base step `s` (θh).
+    fn adaptive_state() -> (CodecState, f64) {
+        let header = Header::new(&Model::candide3(), 176, 144, (30, 1), &[]);
+        assert!(header.adapts_prediction());
+        let s = header.quant.base_steps[0] as f64;
+        (CodecState::new(&header), s)
+    }
+
+    fn values(x: f64) -> Vec<f64> {
+        let mut v = vec![0.0; POSE_COUNT];
+        v[0] = x;
+        v
+    }
+
+    /// SPEC §5.2 worked by hand: the Header's virtual anchor and the first anchor teach
+    /// nothing; a steady move of one step a frame learns a damping near 1; a jump of 100
+    /// steps after 50 such frames is extrapolated only as far as twice the RMS move.
+    #[test]
+    fn the_adaptive_predictor_learns_as_the_spec_computes() {
+        let (mut state, s) = adaptive_state();
+        state.anchor(0, values(0.0));
+        state.anchor(1, values(s));
+        assert_eq!(
+            state.learnt[0].moves, 0.0,
+            "nothing learnt from the virtual anchor"
+        );
+        assert_eq!(state.learnt[0].damping, 0.5);
+        // The SPEC's sums, frame by frame: from frame 2 on d̂ = d = s, v = s.
+        let (lambda, mut a, mut b, mut m, mut w) = (0.995f64, 0.0, 0.0, 0.0, 0.0);
+        for n in 2..=50 {
+            state.anchor(n, values(n as f64 * s));
+            a = lambda * a + s * s / (s * s);
+            b = lambda * b + s * s / (s * s);
+            m = lambda * m + s * s;
+            w = lambda * w + 1.0;
+        }
+        let learnt = state.learnt[0];
+        assert_eq!((learnt.agreement, learnt.energy), (a, b));
+        assert_eq!((learnt.squared_moves, learnt.moves), (m, w));
+        let damping = (a + 0.5) / (b + 1.0);
+        assert_eq!(learnt.damping, damping);
+        assert!(damping > 0.97 && damping < 1.0, "{damping}");
+        // A steady move is predicted at the learnt damping: 50 s + damping · s.
+        assert_eq!(state.predict(51)[0], 50.0 * s + damping * s);
+        // A jump of 100 steps: d̂ = s, d = 100 s.
+        state.anchor(51, values(150.0 * s));
+        let (a, b) = (lambda * a + 100.0, lambda * b + 1.0);
+        let (m, w) = (lambda * m + (100.0 * s) * (100.0 * s), lambda * w + 1.0);
+        let damping = ((a + 0.5) / (b + 1.0)).clamp(0.0, 1.0);
+        assert_eq!(state.learnt[0].damping, damping);
+        let limit = 2.0 * (m / w).sqrt();
+        let asked = damping * 100.0 * s;
+        assert!(limit < asked, "the jump is limited: {limit} < {asked}");
+        assert_eq!(state.predict(52)[0], 150.0 * s + limit);
+    }
+
+    /// A Recalibration restarts the learning at its virtual anchor (i − 1) and a Refresh at
+    /// its frame, which is a real anchor: the first prediction after a Refresh is learnt
+    /// from, the first after a Recalibration's is not.
+    #[test]
+    fn a_restart_forgets_and_only_a_virtual_anchor_teaches_nothing() {
+        let (mut state, s) = adaptive_state();
+        for n in 0..20 {
+            state.anchor(n, values(n as f64 * s));
+        }
+        assert!(state.learnt[0].moves > 0.0);
+        state.restart(29, values(0.0), true);
+        assert_eq!(state.learnt[0].moves, 0.0);
+        assert_eq!(state.learnt[0].damping, 0.5);
+        state.anchor(30, values(s));
+        state.anchor(31, values(2.0 * s));
+        assert_eq!(
+            state.learnt[0].moves, 0.0,
+            "nothing from the virtual anchor 29"
+        );
+        state.anchor(32, values(3.0 * s));
+        assert_eq!(state.learnt[0].moves, 1.0);
+        state.restart(40, values(0.0), false);
+        assert_eq!(state.learnt[0].moves, 0.0);
+        state.anchor(41, values(s));
+        state.anchor(42, values(2.0 * s));
+        assert_eq!(
+            state.learnt[0].moves, 1.0,
+            "the Refresh's frame is a real anchor"
+        );
+    }
+}

@@ -321,7 +321,8 @@ proptest! {
             1..60,
         ),
         fpp in 1u32..20,
-        alpha in 0u8..=8,
+        // 0..=8 fixed, 9 the adaptive predictor (SPEC §5.2).
+        alpha in 0u8..=ADAPTIVE_PREDICTOR,
     ) {
         let model = Model::candide3();
         let mut h = header(&model);
