@@ -266,10 +266,10 @@ struct LearntDamping {
 }
 
 /// The adaptive predictor's forgetting factor λ per anchor (the binary64 nearest 0.995):
-/// a memory of about 200 coded frames. Measured on the shared sequences and the
-/// similarity-warped portrait, face PSNR averaged over 250-600 bit/s without patches,
-/// against the fixed α = 1/2: 0.97 +0.02 to +0.21 dB but foreman −0.11, 0.99 carphone
-/// −0.07, 0.995 +0.06 to +0.22 on all six (the portrait +0.65 / +0.85).
+/// a memory of about 200 coded frames. Measured (before the move limit) on the shared
+/// sequences and the similarity-warped portrait, face PSNR averaged over 250-600 bit/s
+/// without patches, against the fixed α = 1/2: 0.97 +0.02 to +0.21 dB but foreman −0.11,
+/// 0.99 carphone −0.07, 0.995 +0.06 to +0.22 on all six (the portrait +0.65 / +0.85).
 const DAMPING_MEMORY: f64 = 0.995;
 
 /// The damping before any prediction has been seen: the fixed predictor's 1/2.
