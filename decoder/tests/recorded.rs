@@ -131,21 +131,26 @@ fn drawn_exactly_as_its_decoder_drew_it(stream: &str, frames: &str, minor: u8) {
             "frame {k} differs from the 1.{minor} decoder's"
         );
     }
-    let mut relabelled = bytes.clone();
-    relabelled[5] = minor + 1;
-    // The Header: type 0x01, a 2-byte length (251 bytes), major, minor, ..., CRC-32.
-    assert_eq!(&relabelled[6..9], &[0x01, 0xfb, 0x01]);
-    let end = 9 + 251;
-    relabelled[10] = minor + 1;
-    let check = facecodec_protocol::crc32(&relabelled[6..end]).to_le_bytes();
-    relabelled[end..end + 4].copy_from_slice(&check);
-    let d = decode_bytes(&relabelled, 1 << 16);
+    let d = decode_bytes(&relabelled(&bytes, minor + 1), 1 << 16);
     assert!(d.fatal.is_none(), "{:?}", d.fatal);
     assert!(
         stored.iter().zip(&STORED).any(|(s, &k)| d.frames[k] != *s),
         "the 1.{} rules draw this clip as 1.{minor} did",
         minor + 1
     );
+}
+
+/// The clip's stream labelled minor version `minor` (the signature and the Header).
+fn relabelled(bytes: &[u8], minor: u8) -> Vec<u8> {
+    let mut relabelled = bytes.to_vec();
+    relabelled[5] = minor;
+    // The Header: type 0x01, a 2-byte length (251 bytes), major, minor, ..., CRC-32.
+    assert_eq!(&relabelled[6..9], &[0x01, 0xfb, 0x01]);
+    let end = 9 + 251;
+    relabelled[10] = minor;
+    let check = facecodec_protocol::crc32(&relabelled[6..end]).to_le_bytes();
+    relabelled[end..end + 4].copy_from_slice(&check);
+    relabelled
 }
 
 /// 1.5's closing lids change its patched frames.
@@ -170,13 +175,7 @@ fn a_version_1_6_stream_is_drawn_exactly_as_the_1_6_decoder_drew_it() {
     assert_eq!(&bytes[4..6], &[1, 6], "a 1.6 stream");
     let (_, stored) = read_all(fixture(CLIP_FRAMES_1_6)).unwrap();
     assert_eq!(stored.len(), STORED.len());
-    let mut relabelled = bytes.clone();
-    relabelled[5] = 7;
-    assert_eq!(&relabelled[6..9], &[0x01, 0xfb, 0x01]);
-    let end = 9 + 251;
-    relabelled[10] = 7;
-    let check = facecodec_protocol::crc32(&relabelled[6..end]).to_le_bytes();
-    relabelled[end..end + 4].copy_from_slice(&check);
+    let relabelled = relabelled(&bytes, 7);
     for (label, stream) in [("1.6", &bytes), ("relabelled 1.7", &relabelled)] {
         let d = decode_bytes(stream, 1 << 16);
         assert!(d.fatal.is_none(), "{label}: {:?}", d.fatal);

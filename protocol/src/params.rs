@@ -260,6 +260,9 @@ struct LearntDamping {
     energy: f64,
     squared_moves: f64,
     moves: f64,
+    /// sqrt(M / W), the RMS move per frame (NaN while W = 0): once per anchor, not in
+    /// each of a frame's trial codings.
+    typical_move: f64,
     /// The damping they give, clamp((A + 1/2) / (B + 1), 0, 1): the least-squares
     /// damping of the past predictions, with the fixed predictor's 1/2 as one more.
     damping: f64,
@@ -286,6 +289,7 @@ impl LearntDamping {
     fn new() -> LearntDamping {
         LearntDamping {
             damping: PRIOR_DAMPING,
+            typical_move: f64::NAN,
             ..LearntDamping::default()
         }
     }
@@ -339,8 +343,7 @@ impl CodecState {
                         .zip(&self.learnt)
                         .map(|((a, b), learnt)| {
                             let moved = learnt.damping * reach * (a - b);
-                            let typical = (learnt.squared_moves / learnt.moves).sqrt();
-                            let limit = MOVE_LIMIT * typical * (frame - t1) as f64;
+                            let limit = MOVE_LIMIT * learnt.typical_move * (frame - t1) as f64;
                             // No moves seen yet (W = 0: NaN): no limit.
                             if learnt.moves > 0.0 && limit >= 0.0 {
                                 a + moved.clamp(-limit, limit)
@@ -397,6 +400,7 @@ impl CodecState {
             let per_frame = moved / (frame - t1) as f64;
             learnt.squared_moves = DAMPING_MEMORY * learnt.squared_moves + per_frame * per_frame;
             learnt.moves = DAMPING_MEMORY * learnt.moves + 1.0;
+            learnt.typical_move = (learnt.squared_moves / learnt.moves).sqrt();
             let damping = (learnt.agreement + PRIOR_DAMPING) / (learnt.energy + 1.0);
             // Finite for every stream's values (|x| ≤ MAX_ABS_VALUE); NaN would not clamp.
             learnt.damping = if damping.is_finite() {
