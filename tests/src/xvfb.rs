@@ -22,6 +22,9 @@ impl Xvfb {
                 "1024x768x24",
                 "-nolisten",
                 "tcp",
+                // Without it the server resets when its last client leaves (a test's
+                // `xdotool search` poll), and a window opened during the reset fails.
+                "-noreset",
             ])
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
