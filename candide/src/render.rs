@@ -956,9 +956,15 @@ mod four_rows {
 
     /// Neither bound is ever NaN (a NaN quotient truncates to 0), nor −0, so `maxps` and
     /// `minps` are `f32::max` and `f32::min` here.
-    #[target_feature(enable = "sse2")]
-    #[inline]
-    pub(super) fn bounds(
+    ///
+    /// Not a `target_feature` function, so that it inlines into the row loop of every
+    /// caller (called once every four rows, it was 5-8 % of a decode); unsafe only for
+    /// its SSE2 calls.
+    ///
+    /// # Safety
+    /// The processor has SSE2 (every x86-64 one does).
+    #[inline(always)]
+    pub(super) unsafe fn bounds(
         rows: &FourRows,
         edges: &[EdgeBound; 3],
         min_x: f32,

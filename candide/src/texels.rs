@@ -272,7 +272,14 @@ mod lanes {
     #[target_feature(enable = "sse2")]
     #[inline]
     fn gather(quads: &QuadPlane, at: [usize; 4]) -> __m128i {
-        let q = at.map(|i| quads.quads.get(i).copied().unwrap_or(0) as i32);
+        let all = &quads.quads;
+        let q = if at.iter().all(|&i| i < all.len()) {
+            // SAFETY: every index was just checked against the length. One test for the
+            // four lanes, not one each (a twentieth of a decode).
+            at.map(|i| unsafe { *all.get_unchecked(i) } as i32)
+        } else {
+            at.map(|i| all.get(i).copied().unwrap_or(0) as i32)
+        };
         _mm_set_epi32(q[3], q[2], q[1], q[0])
     }
 
