@@ -957,9 +957,9 @@ mod four_rows {
     /// Neither bound is ever NaN (a NaN quotient truncates to 0), nor −0, so `maxps` and
     /// `minps` are `f32::max` and `f32::min` here.
     ///
-    /// Not a `target_feature` function, so that it inlines into the row loop of every
-    /// caller (called once every four rows, it was 5-8 % of a decode); unsafe only for
-    /// its SSE2 calls.
+    /// Not a `target_feature` function, so that it can be `#[inline(always)]` into the
+    /// row loop of every caller (out of line, called once every four rows, it was 5-8 %
+    /// of a decode); unsafe only for its SSE2 calls.
     ///
     /// # Safety
     /// The processor has SSE2 (every x86-64 one does).
