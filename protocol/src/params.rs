@@ -268,6 +268,12 @@ struct LearntDamping {
     damping: f64,
 }
 
+/// SPEC.md §5.2's (n − t1)/(t1 − t2), at most 4: how many of the last anchors' steps the
+/// prediction for frame n goes ahead (one formula for the prediction and the learning).
+fn prediction_reach(frame: i64, t1: i64, t2: i64) -> f64 {
+    ((frame - t1) as f64 / (t1 - t2) as f64).min(4.0)
+}
+
 /// The adaptive predictor's forgetting factor λ per anchor (the binary64 nearest 0.995):
 /// a memory of about 200 coded frames. Measured (before the move limit) on the shared
 /// sequences and the similarity-warped portrait, face PSNR averaged over 250-600 bit/s
@@ -335,7 +341,7 @@ impl CodecState {
         let (t1, r1) = &self.last;
         match &self.prev {
             Some((t2, r2)) if self.quant.predictor_alpha8 > 0 && t1 > t2 => {
-                let reach = ((frame - t1) as f64 / (t1 - t2) as f64).min(4.0);
+                let reach = prediction_reach(frame, *t1, *t2);
                 if !self.learnt.is_empty() {
                     return r1
                         .iter()
@@ -385,7 +391,7 @@ impl CodecState {
         if self.learnt.is_empty() || t1 <= t2 || frame <= *t1 || self.virtual_anchor == Some(*t2) {
             return;
         }
-        let reach = ((frame - t1) as f64 / (t1 - t2) as f64).min(4.0);
+        let reach = prediction_reach(frame, *t1, *t2);
         for (k, learnt) in self.learnt.iter_mut().enumerate() {
             let (Some(&r0), Some(&a), Some(&b)) = (values.get(k), r1.get(k), r2.get(k)) else {
                 continue;

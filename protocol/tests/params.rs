@@ -408,10 +408,10 @@ fn the_adaptive_predictor_learns_smooth_and_jerky_motion() {
         ADAPTIVE_PREDICTOR
     );
     // Every parameter a slow swing of a few steps a frame (q 8: 4 base steps).
+    let steps = QuantTable::default_for(176, 8).base_steps;
     let smooth_motion: Vec<Vec<f32>> = (0..300)
         .map(|n| {
             let phase = n as f32 * std::f32::consts::TAU / 120.0;
-            let steps = QuantTable::default_for(176, 8).base_steps;
             steps
                 .iter()
                 .enumerate()
